@@ -1,0 +1,69 @@
+"""The ``lesr`` command.
+
+Each subcommand lives in ``lesr_torchrl.commands.<name>`` and exposes
+``register(subparsers)`` (light: argparse only) and ``run(args) -> int`` (imports
+what it needs). Building the parser therefore imports no torch, torchrl or
+anthropic, and ``lesr --help``, ``lesr tasks`` and ``lesr prompt`` answer at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+__all__ = ["build_parser", "main"]
+
+# Order is the order shown in ``lesr --help``.
+_COMMANDS = ("run", "train", "check", "report", "tasks", "prompt")
+
+_EPILOG = """\
+examples:
+  lesr tasks                                   list the registered tasks
+  lesr prompt --task Swimmer-v5                print the initial LLM prompt
+  lesr check --task Swimmer-v5 answer.md       check an LLM answer
+  lesr run --task Swimmer-v5 --preset quick    a small LESR search (offline proposer)
+  lesr train --task Hopper-v5 --code best.py --algo sac --steps 100000
+  lesr report runs/Swimmer-v5-20261214-101500  rebuild a run's report
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lesr",
+        description=(
+            "LESR: an LLM writes state-representation and intrinsic-reward functions, "
+            "TorchRL trains them, Lipschitz feedback guides the next round."
+        ),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMANDS:
+        try:
+            module = importlib.import_module(f"lesr_torchrl.commands.{name}")
+        except ModuleNotFoundError as err:  # a command still being built
+            if err.name != f"lesr_torchrl.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if args.command is None:
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,4 @@
+"""codegen"""
+
+from __future__ import annotations
+

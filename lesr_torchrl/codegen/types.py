@@ -1,0 +1,53 @@
+"""Plain values produced by the code checker. Light module (numpy-free)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["CheckedCode", "Verdict"]
+
+
+@dataclass(frozen=True)
+class CheckedCode:
+    """A pair of functions that passed every check, as text plus what was measured.
+
+    Args:
+        code: the module source defining ``revise_state`` and ``intrinsic_reward``.
+        task_id: the task it was validated on.
+        source_dim: d, the source-state dimension.
+        feature_dim: length of ``revise_state(s)`` (d + n_features).
+        n_features: number of extra features ``F(s)[d:]``.
+        batched: the pair gives identical results on a 2-D batch of states, so the
+            transforms may call it once per batch.
+        revise_state_us: median microseconds per ``revise_state`` call (one state).
+        intrinsic_reward_us: median microseconds per ``intrinsic_reward`` call.
+        warnings: odd results on edge states (zeros, large values); not rejections.
+    """
+
+    code: str
+    task_id: str
+    source_dim: int
+    feature_dim: int
+    n_features: int
+    batched: bool
+    revise_state_us: float = 0.0
+    intrinsic_reward_us: float = 0.0
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The checker's answer for one LLM answer.
+
+    ``reason`` is written for the LLM: it is fed back verbatim when the answer is
+    rejected. ``stage`` says where it failed: ``"extract"``, ``"static"``,
+    ``"load"``, ``"validate"``, ``"timeout"``, ``"crash"``, or ``"ok"``.
+    """
+
+    accepted: bool
+    stage: str
+    reason: str = ""
+    checked: CheckedCode | None = None
+    answer: str = ""
+    code: str = ""
+    warnings: tuple[str, ...] = field(default_factory=tuple)

@@ -1,0 +1,4 @@
+"""llm"""
+
+from __future__ import annotations
+

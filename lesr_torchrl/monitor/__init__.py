@@ -1,0 +1,4 @@
+"""monitor"""
+
+from __future__ import annotations
+

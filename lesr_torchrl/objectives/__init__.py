@@ -1,0 +1,4 @@
+"""objectives"""
+
+from __future__ import annotations
+

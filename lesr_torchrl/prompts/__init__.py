@@ -1,0 +1,4 @@
+"""prompts"""
+
+from __future__ import annotations
+

@@ -1,0 +1,4 @@
+"""tasks"""
+
+from __future__ import annotations
+

@@ -1,0 +1,4 @@
+"""transforms"""
+
+from __future__ import annotations
+
