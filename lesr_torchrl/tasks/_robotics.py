@@ -1,0 +1,602 @@
+"""The Gym-Robotics tasks of the paper. Light module: plain data.
+
+Dimension texts follow the observation tables of the installed gymnasium-robotics
+environments (``gymnasium_robotics/envs/{maze,fetch,adroit_hand}``). Ids of the
+dense-reward variants; AntMaze and PointMaze run with ``continuing_task=False`` and
+``reset_target=False`` so an episode ends at the goal, as in the paper.
+"""
+
+from __future__ import annotations
+
+from lesr_torchrl.tasks._mujoco import ANT_BODY, ANT_ROWS
+from lesr_torchrl.tasks._rows import _dims, _joint_angles
+from lesr_torchrl.tasks.base import SuccessRule, Task
+
+__all__ = ["ROBOTICS_TASKS", "TOY_MAZE"]
+
+# Paper, appendix "Hyperparameters": w = 0.2 for Gym-Robotics tasks.
+_W_ROBOTICS = 0.2
+_MAZE_KWARGS = {"continuing_task": False, "reset_target": False}
+
+# Maze maps copied from gymnasium_robotics.envs.maze.maps (1 = wall, 0 = free; rows
+# top to bottom) so the prompt can show the layout without importing the package.
+_OPEN = [
+    [1, 1, 1, 1, 1, 1, 1],
+    [1, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 1],
+    [1, 1, 1, 1, 1, 1, 1],
+]
+_MEDIUM = [
+    [1, 1, 1, 1, 1, 1, 1, 1],
+    [1, 0, 0, 1, 1, 0, 0, 1],
+    [1, 0, 0, 1, 0, 0, 0, 1],
+    [1, 1, 0, 0, 0, 1, 1, 1],
+    [1, 0, 0, 1, 0, 0, 0, 1],
+    [1, 0, 1, 0, 0, 1, 0, 1],
+    [1, 0, 0, 0, 1, 0, 0, 1],
+    [1, 1, 1, 1, 1, 1, 1, 1],
+]
+_LARGE = [
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+    [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1],
+    [1, 0, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1],
+    [1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1],
+    [1, 0, 1, 1, 1, 1, 0, 1, 1, 1, 0, 1],
+    [1, 0, 0, 1, 0, 1, 0, 0, 0, 0, 0, 1],
+    [1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 1, 1],
+    [1, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1],
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+]
+
+
+def _toy_map(size: int = 10) -> list[list[int | str]]:
+    """The toy maze of the paper's appendix: ``size`` x ``size`` with an outer wall, the
+    agent reset at the bottom-left free cell ("r") and the goal at the top-right ("g")."""
+    rows: list[list[int | str]] = [[1] * size]
+    for _ in range(size - 2):
+        rows.append([1] + [0] * (size - 2) + [1])
+    rows.append([1] * size)
+    rows[size - 2][1] = "r"
+    rows[1][size - 2] = "g"
+    return rows
+
+
+TOY_MAZE = _toy_map()
+
+
+def _maze_text(maze: list[list], scaling: float) -> str:
+    """The map as text for the LLM, with the cell-to-coordinate rule of MazeEnv."""
+    sym = {1: "#", 0: ".", "r": "S", "g": "G", "c": "."}
+    lines = ["".join(sym[c] for c in row) for row in maze]
+    rows, cols = len(maze), len(maze[0])
+    return (
+        f"The maze map ({rows} rows x {cols} columns, '#' wall, '.' free"
+        + (", 'S' start, 'G' goal" if any("r" in r for r in maze) else "")
+        + "; the first row is the top, at the largest y):\n"
+        + "\n".join(lines)
+        + f"\nEach cell is {scaling:g} m wide; the centre of the cell in row i, column j "
+        f"(from 0) is at x = (j + 0.5) * {scaling:g} - {cols * scaling / 2:g}, "
+        f"y = {rows * scaling / 2:g} - (i + 0.5) * {scaling:g}."
+    )
+
+
+# ----- AntMaze ------------------------------------------------------------------
+
+
+def _antmaze_rows() -> list:
+    rows = []
+    for row in ANT_ROWS:
+        name, desc, unit, kinds, *rest = row
+        # No forward direction in a maze: torso_vx is a plain velocity there.
+        kinds = tuple(k for k in kinds if k != "forward_velocity")
+        rows.append((name, desc, unit, kinds, *rest))
+    return rows + [
+        (
+            "torso_x",
+            "x-coordinate of the torso (the achieved goal)",
+            "m",
+            ("position",),
+            "torso_xy",
+            "goal_xy",
+        ),
+        (
+            "torso_y",
+            "y-coordinate of the torso (the achieved goal)",
+            "m",
+            ("position",),
+            "torso_xy",
+            "goal_xy",
+        ),
+        (
+            "goal_x",
+            "x-coordinate of the goal the torso must reach",
+            "m",
+            ("goal", "position"),
+            "goal_xy",
+        ),
+        (
+            "goal_y",
+            "y-coordinate of the goal the torso must reach",
+            "m",
+            ("goal", "position"),
+            "goal_xy",
+        ),
+    ]
+
+
+def _antmaze(size: str, env_id: str, maze: list[list], steps: int) -> Task:
+    return Task(
+        id=f"AntMaze-{size}",
+        env_id=env_id,
+        description=(
+            f"{ANT_BODY} The task is for the ant to reach a target goal in a closed maze "
+            f"({size.lower()} maze) by applying torques on the eight hinges connecting the two "
+            "body parts of each leg and the torso (nine body parts and eight hinges). At each "
+            "reset the start cell and the goal cell are drawn at random among the free cells, "
+            "with uniform noise of +-1 m on the x and y coordinates. Reward per step (dense): "
+            "the negative Euclidean distance between the torso (x, y) and the goal (x, y). The "
+            "episode succeeds and terminates when that distance is at most 0.45 m; otherwise "
+            f"it lasts {steps} steps. Only reaching the goal or the time limit ends an "
+            "episode (the ant may flip over).\n" + _maze_text(maze, 4.0)
+        ),
+        dims=_dims(_antmaze_rows()),
+        action_dim=8,
+        metric="success",
+        # 27-dim ant observation as in Ant-v5 of the paper: no contact forces.
+        env_kwargs={**_MAZE_KWARGS, "include_cfrc_ext_in_observation": False},
+        # AntMaze's observation omits the torso x, y (they are the achieved goal): the
+        # source state carries them so the agent knows where it is.
+        obs_parts=(("observation", None), ("achieved_goal", None), ("desired_goal", None)),
+        success=SuccessRule("info", info_key="success"),
+        intrinsic_weight=_W_ROBOTICS,
+        family="robotics",
+        max_episode_steps=steps,
+        goal_hint=True,
+    )
+
+
+# ----- FetchPush ----------------------------------------------------------------
+
+_FETCH_ROWS = [
+    (
+        "grip_x",
+        "gripper (end effector) x position in global coordinates",
+        "m",
+        ("position",),
+        "grip_pos",
+        "object_pos",
+    ),
+    (
+        "grip_y",
+        "gripper (end effector) y position in global coordinates",
+        "m",
+        ("position",),
+        "grip_pos",
+        "object_pos",
+    ),
+    (
+        "grip_z",
+        "gripper (end effector) z position in global coordinates",
+        "m",
+        ("position", "height"),
+        "grip_pos",
+        "object_pos",
+    ),
+    (
+        "block_x",
+        "block x position in global coordinates",
+        "m",
+        ("position",),
+        "object_pos",
+        "goal_pos",
+    ),
+    (
+        "block_y",
+        "block y position in global coordinates",
+        "m",
+        ("position",),
+        "object_pos",
+        "goal_pos",
+    ),
+    (
+        "block_z",
+        "block z position in global coordinates",
+        "m",
+        ("position", "height"),
+        "object_pos",
+        "goal_pos",
+    ),
+    ("block_rel_x", "block x minus gripper x", "m", ("relative_position",), "object_rel_pos"),
+    ("block_rel_y", "block y minus gripper y", "m", ("relative_position",), "object_rel_pos"),
+    ("block_rel_z", "block z minus gripper z", "m", ("relative_position",), "object_rel_pos"),
+    (
+        "finger_right",
+        "joint displacement of the right gripper finger",
+        "m",
+        ("gripper",),
+        "gripper_state",
+    ),
+    (
+        "finger_left",
+        "joint displacement of the left gripper finger",
+        "m",
+        ("gripper",),
+        "gripper_state",
+    ),
+    (
+        "block_rot_x",
+        "global x rotation of the block (XYZ Euler angles)",
+        "rad",
+        ("angle", "orientation"),
+        "object_rot",
+    ),
+    (
+        "block_rot_y",
+        "global y rotation of the block (XYZ Euler angles)",
+        "rad",
+        ("angle", "orientation"),
+        "object_rot",
+    ),
+    (
+        "block_rot_z",
+        "global z rotation of the block (XYZ Euler angles)",
+        "rad",
+        ("angle", "orientation"),
+        "object_rot",
+    ),
+    (
+        "block_velp_x",
+        "block linear velocity in x relative to the gripper, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "object_velp",
+    ),
+    (
+        "block_velp_y",
+        "block linear velocity in y relative to the gripper, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "object_velp",
+    ),
+    (
+        "block_velp_z",
+        "block linear velocity in z relative to the gripper, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "object_velp",
+    ),
+    (
+        "block_velr_x",
+        "block angular velocity around x, times dt = 0.04 s",
+        "rad/step",
+        ("angular_velocity",),
+        "object_velr",
+    ),
+    (
+        "block_velr_y",
+        "block angular velocity around y, times dt = 0.04 s",
+        "rad/step",
+        ("angular_velocity",),
+        "object_velr",
+    ),
+    (
+        "block_velr_z",
+        "block angular velocity around z, times dt = 0.04 s",
+        "rad/step",
+        ("angular_velocity",),
+        "object_velr",
+    ),
+    (
+        "grip_velp_x",
+        "gripper linear velocity in x, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "grip_velp",
+    ),
+    (
+        "grip_velp_y",
+        "gripper linear velocity in y, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "grip_velp",
+    ),
+    (
+        "grip_velp_z",
+        "gripper linear velocity in z, times dt = 0.04 s",
+        "m/step",
+        ("velocity",),
+        "grip_velp",
+    ),
+    (
+        "finger_right_vel",
+        "right gripper finger velocity, times dt = 0.04 s",
+        "m/step",
+        ("velocity", "gripper"),
+        "gripper_vel",
+    ),
+    (
+        "finger_left_vel",
+        "left gripper finger velocity, times dt = 0.04 s",
+        "m/step",
+        ("velocity", "gripper"),
+        "gripper_vel",
+    ),
+    (
+        "goal_x",
+        "x coordinate of the target position for the block",
+        "m",
+        ("goal", "position"),
+        "goal_pos",
+    ),
+    (
+        "goal_y",
+        "y coordinate of the target position for the block",
+        "m",
+        ("goal", "position"),
+        "goal_pos",
+    ),
+    (
+        "goal_z",
+        "z coordinate of the target position for the block",
+        "m",
+        ("goal", "position"),
+        "goal_pos",
+    ),
+]
+
+_FETCH_PUSH = Task(
+    id="FetchPush",
+    env_id="FetchPushDense-v4",
+    description=(
+        "The robot is a 7-DoF Fetch Mobile Manipulator with a two-fingered parallel gripper. "
+        "The task is to push a block on a table to a target position with the gripper, which "
+        "is locked in a closed configuration. The robot is controlled by small displacements "
+        "of the gripper in Cartesian coordinates (action[0:3] = dx, dy, dz; action[3] is "
+        "unused since the gripper is closed), and the inverse kinematics are computed "
+        "internally by MuJoCo. Reward per step (dense): the negative Euclidean distance "
+        "between the block position and the target position. The episode succeeds and ends "
+        "when |reward| < 0.05, i.e. the block is within 5 cm of the target; otherwise it "
+        "lasts 50 steps."
+    ),
+    dims=_dims(_FETCH_ROWS),
+    action_dim=4,
+    metric="success",
+    obs_parts=(("observation", None), ("desired_goal", None)),
+    success=SuccessRule("abs_reward_below", threshold=0.05),
+    intrinsic_weight=_W_ROBOTICS,
+    family="robotics",
+    max_episode_steps=50,
+    goal_hint=True,
+)
+
+# ----- Adroit hand --------------------------------------------------------------
+
+_FINGERS = [
+    ("FFJ3", "horizontal MCP joint of the forefinger (adduction/abduction)"),
+    ("FFJ2", "vertical MCP joint of the forefinger (flexion/extension)"),
+    ("FFJ1", "PIP joint of the forefinger (flexion/extension)"),
+    ("FFJ0", "DIP joint of the forefinger"),
+    ("MFJ3", "horizontal MCP joint of the middle finger (adduction/abduction)"),
+    ("MFJ2", "vertical MCP joint of the middle finger (flexion/extension)"),
+    ("MFJ1", "PIP joint of the middle finger (flexion/extension)"),
+    ("MFJ0", "DIP joint of the middle finger"),
+    ("RFJ3", "horizontal MCP joint of the ring finger (adduction/abduction)"),
+    ("RFJ2", "vertical MCP joint of the ring finger (flexion/extension)"),
+    ("RFJ1", "PIP joint of the ring finger"),
+    ("RFJ0", "DIP joint of the ring finger"),
+    ("LFJ4", "CMC joint of the little finger"),
+    ("LFJ3", "horizontal MCP joint of the little finger (adduction/abduction)"),
+    ("LFJ2", "vertical MCP joint of the little finger (flexion/extension)"),
+    ("LFJ1", "PIP joint of the little finger (flexion/extension)"),
+    ("LFJ0", "DIP joint of the little finger"),
+    ("THJ4", "horizontal CMC joint of the thumb"),
+    ("THJ3", "vertical CMC joint of the thumb"),
+    ("THJ2", "horizontal MCP joint of the thumb (adduction/abduction)"),
+    ("THJ1", "vertical MCP joint of the thumb (flexion/extension)"),
+    ("THJ0", "IP joint of the thumb (flexion/extension)"),
+]
+_WRIST = [
+    ("WRJ1", "horizontal wrist joint (radial/ulnar deviation)"),
+    ("WRJ0", "vertical wrist joint (flexion/extension)"),
+]
+
+_ADROIT_BODY = (
+    "The environment is based on the Adroit manipulation platform, a 28 degree of freedom "
+    "system which consists of a 24 degrees of freedom ShadowHand and a 4 degree of freedom "
+    "arm. Actions are absolute target angular positions of the hand and arm joints, scaled "
+    "to [-1, 1]."
+)
+
+
+def _xyz(prefix: str, what: str, group: str, pairs_with: str = "", kinds=("position",)) -> list:
+    return [
+        (f"{prefix}_{a}", f"{a} position of {what}", "m", kinds, group, pairs_with) for a in "xyz"
+    ]
+
+
+_DOOR_ROWS = [
+    *_joint_angles(
+        [
+            ("ARRx", "vertical arm joint"),
+            ("ARRy", "horizontal arm joint"),
+            ("ARRz", "arm roll joint"),
+            *_WRIST,
+            *_FINGERS,
+        ]
+    ),
+    ("latch_angle", "angular position of the door latch", "rad", ("angle", "joint")),
+    (
+        "door_hinge_angle",
+        "angular position of the door hinge (open when above 1.35)",
+        "rad",
+        ("angle", "joint"),
+    ),
+    *_xyz("palm", "the centre of the palm", "palm_pos", "handle_pos"),
+    *_xyz("handle", "the door handle", "handle_pos"),
+    *[
+        (
+            f"palm_minus_handle_{a}",
+            f"{a} position of the palm centre minus that of the handle",
+            "m",
+            ("relative_position",),
+            "palm_handle_rel",
+        )
+        for a in "xyz"
+    ],
+    ("door_open", "1 if the door hinge is opened more than 1.0 rad, otherwise -1", "", ("flag",)),
+]
+
+_DOOR = Task(
+    id="AdroitHandDoor",
+    env_id="AdroitHandDoor-v1",
+    description=(
+        f"{_ADROIT_BODY} The task is to undo the latch and swing the door open; the door "
+        "handle position is randomized at each reset. Reward per step (dense): 0.1 times the "
+        "palm-to-handle Euclidean distance (added with a positive sign by the installed "
+        "environment), minus 0.1 * (hinge angle - 1.57)^2, minus 1e-5 times the sum of "
+        "squared joint velocities, plus 2 if the hinge angle exceeds 0.2 rad, plus 8 more if "
+        "it exceeds 1.0 rad, plus 10 more if it exceeds 1.35 rad. The episode succeeds and "
+        "ends when |reward| > 0.9 * 20 (the door is open past 1.35 rad); otherwise it lasts "
+        "200 steps."
+    ),
+    dims=_dims(_DOOR_ROWS),
+    action_dim=28,
+    metric="success",
+    success=SuccessRule("abs_reward_above", threshold=0.9 * 20),
+    intrinsic_weight=_W_ROBOTICS,
+    family="robotics",
+    max_episode_steps=200,
+    goal_hint=True,
+)
+
+_HAMMER_ROWS = [
+    *_joint_angles(
+        [("ARRx", "vertical arm joint"), ("ARRy", "horizontal arm joint"), *_WRIST, *_FINGERS]
+    ),
+    (
+        "nail_insertion",
+        "insertion displacement of the nail into the board",
+        "m",
+        ("position", "joint"),
+    ),
+    *[
+        (
+            f"hammer_v{a}",
+            f"linear velocity of the hammer in the {a} direction (clipped to [-1, 1])",
+            "m/s",
+            ("velocity",),
+            "hammer_vel",
+        )
+        for a in "xyz"
+    ],
+    *[
+        (
+            f"hammer_w{a}",
+            f"angular velocity of the hammer around the {a} axis (clipped to [-1, 1])",
+            "rad/s",
+            ("angular_velocity",),
+            "hammer_angvel",
+        )
+        for a in "xyz"
+    ],
+    *_xyz("palm", "the centre of the palm", "palm_pos", "hammer_pos"),
+    *_xyz("hammer", "the hammer's centre of mass", "hammer_pos", "nail_pos"),
+    *[
+        (
+            f"hammer_rot_{a}",
+            f"rotation of the hammer around the {a} axis (Euler angle)",
+            "rad",
+            ("angle", "orientation"),
+            "hammer_rot",
+        )
+        for a in "xyz"
+    ],
+    *_xyz("nail", "the nail head", "nail_pos", kinds=("position", "goal")),
+    (
+        "nail_impact",
+        "force on the head of the nail (touch sensor, clipped to [-1, 1])",
+        "N",
+        ("force",),
+    ),
+]
+
+_HAMMER = Task(
+    id="AdroitHandHammer",
+    env_id="AdroitHandHammer-v1",
+    description=(
+        f"{_ADROIT_BODY} The task is to pick up the hammer and drive the nail into the board; "
+        "the nail position is randomized at each reset. Reward per step (dense): 0.1 times "
+        "the palm-to-hammer Euclidean distance (added with a positive sign by the installed "
+        "environment), minus the hammer-head-to-nail distance, minus 10 times the "
+        "nail-to-board distance, minus 0.01 times the norm of the joint velocities, plus 2 "
+        "if the hammer is lifted above 0.04 m, plus 25 if the nail is within 0.02 m of the "
+        "board, plus 75 more within 0.01 m. The episode succeeds and ends when |reward| > "
+        "0.9 * 25 (the nail is driven in); otherwise it lasts 200 steps."
+    ),
+    dims=_dims(_HAMMER_ROWS),
+    action_dim=26,
+    metric="success",
+    success=SuccessRule("abs_reward_above", threshold=0.9 * 25),
+    intrinsic_weight=_W_ROBOTICS,
+    family="robotics",
+    max_episode_steps=200,
+    goal_hint=True,
+)
+
+# ----- PointMaze toy (paper appendix "Toy Example Settings") ---------------------
+
+_POINTMAZE_TOY = Task(
+    id="PointMaze-Toy",
+    env_id="PointMaze_OpenDense-v3",
+    description=(
+        "A 2-DoF point mass (a green ball) moves in a 10 x 10 closed maze with no inner "
+        "walls. The agent starts from the bottom-left corner and must reach the goal at the "
+        "top-right corner (both with uniform noise of +-0.25 m). Actions are the linear "
+        "forces in the x and y directions applied to the ball. Reward per step (dense): the "
+        "negative Euclidean distance between the ball and the goal. The episode succeeds and "
+        "terminates when that distance is at most 0.45 m; otherwise it lasts 300 steps.\n"
+        + _maze_text(TOY_MAZE, 1.0)
+    ),
+    dims=_dims(
+        [
+            (
+                "ball_x",
+                "x coordinate of the ball (the agent)",
+                "m",
+                ("position",),
+                "ball_xy",
+                "goal_xy",
+            ),
+            (
+                "ball_y",
+                "y coordinate of the ball (the agent)",
+                "m",
+                ("position",),
+                "ball_xy",
+                "goal_xy",
+            ),
+            ("goal_x", "x coordinate of the goal", "m", ("goal", "position"), "goal_xy"),
+            ("goal_y", "y coordinate of the goal", "m", ("goal", "position"), "goal_xy"),
+        ]
+    ),
+    action_dim=2,
+    metric="success",
+    env_kwargs={"maze_map": TOY_MAZE, **_MAZE_KWARGS},
+    obs_parts=(("observation", (0, 1)), ("desired_goal", None)),
+    success=SuccessRule("info", info_key="success"),
+    intrinsic_weight=_W_ROBOTICS,
+    family="robotics",
+    max_episode_steps=300,
+    goal_hint=True,
+)
+
+ROBOTICS_TASKS = (
+    _antmaze("Open", "AntMaze_OpenDense-v5", _OPEN, 700),
+    _antmaze("Medium", "AntMaze_MediumDense-v5", _MEDIUM, 1000),
+    _antmaze("Large", "AntMaze_LargeDense-v5", _LARGE, 1000),
+    _FETCH_PUSH,
+    _DOOR,
+    _HAMMER,
+    _POINTMAZE_TOY,
+)
