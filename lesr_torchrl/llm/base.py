@@ -29,7 +29,12 @@ class Request:
 
 @dataclass(frozen=True)
 class Completion:
-    """One answer. ``usage`` holds ``input_tokens`` and ``output_tokens``."""
+    """One answer. ``usage`` holds ``input_tokens`` and ``output_tokens``.
+
+    ``stop_reason`` is the API's (``"end_turn"``, ``"max_tokens"``, ...; ``""`` when
+    the backend has none); ``replayed`` is true when the answer came from a recorded
+    transcript instead of a live call.
+    """
 
     text: str
     model: str
@@ -37,6 +42,8 @@ class Completion:
     latency_s: float = 0.0
     request_hash: str = ""
     backend: str = ""
+    stop_reason: str = ""
+    replayed: bool = False
 
 
 class LLMError(RuntimeError):

@@ -1,0 +1,300 @@
+"""What every backend shares: transcript recording, usage and budget accounting,
+bounded concurrency and the occurrence count of identical requests.
+
+A backend subclasses :class:`BaseLLM` and implements ``_complete(request)``, which
+returns a :class:`Completion` with ``text``, ``usage`` and ``stop_reason`` (the rest
+is filled in here).
+"""
+
+from __future__ import annotations
+
+import email.utils
+import logging
+import math
+import os
+import threading
+import time
+from collections import Counter
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from dataclasses import replace
+from typing import Any
+
+from lesr_torchrl.llm.base import (
+    BudgetExceeded,
+    Completion,
+    LLMError,
+    PermanentLLMError,
+    Request,
+)
+from lesr_torchrl.llm.transcript import TranscriptWriter, request_hash
+
+__all__ = ["BaseLLM", "estimate_prompt_tokens", "retry_after_s"]
+
+_log = logging.getLogger("lesr_torchrl.llm")
+
+# Claude's tokenizer gives about 3.5-4 characters per token on English prose and
+# fewer on code and numbers; 3 characters per token over-estimates, which is the
+# safe side for a budget check.
+_CHARS_PER_TOKEN = 3.0
+_TOKENS_PER_MESSAGE = 8  # role markers and separators
+
+
+def estimate_prompt_tokens(request: Request) -> int:
+    """A deliberately high estimate of a request's input tokens (3 characters each).
+
+    Examples:
+        >>> from lesr_torchrl.llm.base import Request
+        >>> estimate_prompt_tokens(Request(messages=({"role": "user", "content": "x" * 300},)))
+        116
+    """
+    chars = len(request.system) + sum(len(str(m.get("content", ""))) for m in request.messages)
+    return int(math.ceil(chars / _CHARS_PER_TOKEN)) + _TOKENS_PER_MESSAGE * (
+        len(request.messages) + 1
+    )
+
+
+def retry_after_s(headers: Any) -> float | None:
+    """Seconds the server asked us to wait (``retry-after-ms``, ``retry-after`` as
+    seconds or as an HTTP date), or ``None``."""
+    if headers is None:
+        return None
+    ms = headers.get("retry-after-ms")
+    if ms is not None:
+        try:
+            return max(0.0, float(ms) / 1000.0)
+        except ValueError:
+            pass
+    value = headers.get("retry-after")
+    if value is None:
+        return None
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    parsed = email.utils.parsedate_tz(value)
+    if parsed is None:
+        return None
+    return max(0.0, email.utils.mktime_tz(parsed) - time.time())
+
+
+class BaseLLM:
+    """Shared machinery of the backends (see the module docstring).
+
+    Args:
+        model: the model id (part of the request hash).
+        params: the sampling parameters the backend sends (part of the request hash).
+        transcript: path of the ``.jsonl`` transcript to append to, or ``None``.
+        max_concurrency: at most this many requests of one ``complete_many`` call are
+            in flight at once.
+        max_llm_tokens: budget of input + output tokens for this backend's lifetime;
+            ``None`` for no budget. A request is refused with
+            :class:`BudgetExceeded` *before* it is sent when the tokens already used,
+            plus those reserved by requests in flight, plus its own estimate
+            (:func:`estimate_prompt_tokens` + ``max_tokens``) exceed the budget.
+        tokens_used: tokens already spent (a resumed run passes what its transcript
+            holds, so the budget covers the whole run).
+    """
+
+    name = "base"
+
+    def __init__(
+        self,
+        *,
+        model: str,
+        params: dict[str, Any],
+        transcript: str | os.PathLike[str] | None = None,
+        max_concurrency: int = 1,
+        max_llm_tokens: int | None = None,
+        tokens_used: int = 0,
+    ):
+        if max_concurrency < 1:
+            raise ValueError(f"max_concurrency must be >= 1, got {max_concurrency}")
+        if max_llm_tokens is not None and max_llm_tokens <= 0:
+            raise ValueError(f"max_llm_tokens must be positive or None, got {max_llm_tokens}")
+        self.model = model
+        self.params = {k: v for k, v in params.items() if v is not None}
+        self.max_concurrency = int(max_concurrency)
+        self.max_llm_tokens = max_llm_tokens
+        self.transcript_path = None if transcript is None else os.fspath(transcript)
+        self._writer = None if transcript is None else TranscriptWriter(transcript)
+        self._lock = threading.Lock()
+        self._occurrences: Counter[str] = Counter()
+        self._reserved = 0
+        self._usage = {
+            "requests": 0,
+            "input_tokens": 0,
+            "output_tokens": 0,
+            "replayed_requests": 0,
+        }
+        self._tokens_before = int(tokens_used)
+
+    # -- the protocol ----------------------------------------------------------
+    def complete(self, request: Request) -> Completion:
+        """Answer one request (see :meth:`complete_many`)."""
+        return self.complete_many([request])[0]
+
+    def complete_many(self, requests: list[Request]) -> list[Completion]:
+        """Answer requests concurrently (at most ``max_concurrency`` at once).
+
+        Answers come back in request order. Every answer is in the transcript as
+        soon as it arrives, so when one request fails the others that succeeded
+        are kept (a resumed run replays them). The first failure, in request order,
+        is raised after the requests in flight have finished; requests not yet
+        started are cancelled after a permanent failure.
+
+        Raises:
+            BudgetExceeded: the batch would exceed ``max_llm_tokens``; nothing sent.
+            PermanentLLMError: a failure that retrying cannot fix.
+            LLMError: transient failures outlasted the retries.
+        """
+        requests = list(requests)
+        if not requests:
+            return []
+        estimates = [self._estimate_tokens(r) for r in requests]
+        with self._lock:
+            self._check_budget(sum(estimates), len(requests))
+            self._reserved += sum(estimates)
+            jobs = []
+            for req in requests:
+                h = self.request_hash(req)
+                jobs.append((req, h, self._occurrences[h]))
+                self._occurrences[h] += 1
+        return self._run_jobs(
+            [(req, h, occ, est) for (req, h, occ), est in zip(jobs, estimates, strict=True)]
+        )
+
+    # -- accounting ------------------------------------------------------------
+    def request_hash(self, request: Request) -> str:
+        """The transcript hash of ``request`` as this backend would send it."""
+        return request_hash(request, model=self.model, params=self.params)
+
+    def usage_totals(self) -> dict[str, int]:
+        """Requests answered and tokens used so far by this backend.
+
+        ``requests`` counts answers (live or replayed), ``replayed_requests`` those
+        served from a transcript (they cost nothing now), and ``input_tokens`` /
+        ``output_tokens`` the tokens of live answers.
+        """
+        with self._lock:
+            out = dict(self._usage)
+        out["total_tokens"] = out["input_tokens"] + out["output_tokens"]
+        return out
+
+    def estimated_cost_usd(self) -> float | None:
+        """Estimated cost of the live answers so far; ``None`` when the model's price
+        is not known (see the backend's price table). An estimate, not a bill."""
+        prices = self._prices()
+        if prices is None:
+            return None
+        usage = self.usage_totals()
+        return (usage["input_tokens"] * prices[0] + usage["output_tokens"] * prices[1]) / 1e6
+
+    # -- for subclasses --------------------------------------------------------
+    def _complete(self, request: Request) -> Completion:
+        raise NotImplementedError
+
+    def _estimate_tokens(self, request: Request) -> int:
+        return estimate_prompt_tokens(request) + int(self.params.get("max_tokens", 0))
+
+    def _prices(self) -> tuple[float, float] | None:
+        return None
+
+    # -- internals -------------------------------------------------------------
+    def _check_budget(self, estimate: int, n: int) -> None:
+        if self.max_llm_tokens is None or estimate == 0:
+            return
+        used = self._tokens_before + self._usage["input_tokens"] + self._usage["output_tokens"]
+        left = self.max_llm_tokens - used - self._reserved
+        if estimate > left:
+            raise BudgetExceeded(
+                f"the next {n} LLM request(s) may need up to {estimate} tokens (prompt "
+                f"estimate + max_tokens) but only {max(left, 0)} of the "
+                f"--max-llm-tokens budget of {self.max_llm_tokens} remain ({used} used, "
+                f"{self._reserved} reserved by requests in flight). Nothing was sent; "
+                "everything done so far is saved: resume the run with a larger "
+                "--max-llm-tokens."
+            )
+
+    def _run_jobs(self, jobs: list[tuple[Request, str, int, int]]) -> list[Completion]:
+        if len(jobs) == 1 or self.max_concurrency == 1:
+            out = []
+            for i, job in enumerate(jobs):
+                try:
+                    out.append(self._complete_recorded(*job))
+                except BaseException:
+                    self._release([j[3] for j in jobs[i + 1 :]])
+                    raise
+            return out
+        workers = min(self.max_concurrency, len(jobs))
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"llm-{self.name}") as ex:
+            futures = [ex.submit(self._complete_recorded, *job) for job in jobs]
+            done, pending = wait(futures, return_when=FIRST_EXCEPTION)
+            first_error = next(
+                (f.exception() for f in futures if f in done and f.exception() is not None), None
+            )
+            if isinstance(first_error, PermanentLLMError | BudgetExceeded):
+                # Don't pay for requests that have not started: the run stops anyway.
+                for f, job in zip(futures, jobs, strict=True):
+                    if f.cancel():
+                        self._release([job[3]])
+            wait(futures)
+        for f in futures:
+            if not f.cancelled() and f.exception() is not None:
+                raise f.exception()  # type: ignore[misc]
+        return [f.result() for f in futures]
+
+    def _release(self, estimates: list[int]) -> None:
+        with self._lock:
+            self._reserved -= sum(estimates)
+
+    def _complete_recorded(
+        self, request: Request, rhash: str, occurrence: int, estimate: int
+    ) -> Completion:
+        """One live request: call the backend, account, append to the transcript."""
+        t0 = time.monotonic()
+        try:
+            completion = self._complete(request)
+        except LLMError as err:
+            self._release([estimate])
+            if self._writer is not None:
+                self._writer.record_error(
+                    request,
+                    err,
+                    backend=self.name,
+                    model=self.model,
+                    params=self.params,
+                    rhash=rhash,
+                    occurrence=occurrence,
+                )
+            raise
+        except BaseException:
+            self._release([estimate])
+            raise
+        completion = replace(
+            completion,
+            model=self.model,
+            latency_s=round(time.monotonic() - t0, 6),
+            request_hash=rhash,
+            backend=self.name,
+        )
+        usage = {
+            "input_tokens": int(completion.usage.get("input_tokens", 0)),
+            "output_tokens": int(completion.usage.get("output_tokens", 0)),
+        }
+        with self._lock:
+            self._reserved -= estimate
+            self._usage["requests"] += 1
+            self._usage["input_tokens"] += usage["input_tokens"]
+            self._usage["output_tokens"] += usage["output_tokens"]
+        if self._writer is not None:
+            self._writer.record_completion(
+                request, completion, params=self.params, occurrence=occurrence
+            )
+        _log.debug(
+            "%s answered in %.2fs (%d in, %d out tokens)",
+            self.name,
+            completion.latency_s,
+            usage["input_tokens"],
+            usage["output_tokens"],
+        )
+        return completion
