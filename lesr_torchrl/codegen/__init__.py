@@ -1,4 +1,54 @@
-"""codegen"""
+"""Generated code: extract it from an LLM answer, check it statically, validate it
+isolated on real states, load it restricted, and explain every rejection.
+
+Importing this package is light: the plain values (:class:`CheckedCode`,
+:class:`Verdict`, :class:`CodeRejected`) load at once, the checker (numpy,
+RestrictedPython) on first use.
+
+Examples:
+    >>> from lesr_torchrl.codegen import check_answer
+    >>> v = check_answer("no code here", "Swimmer-v5")
+    >>> v.accepted, v.stage
+    (False, 'extract')
+"""
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
+from lesr_torchrl.codegen.types import CheckedCode, CodeRejected, Verdict
+
+__all__ = [
+    "CheckedCode",
+    "CodeRejected",
+    "Verdict",
+    "check_answer",
+    "check_code",
+    "extract_code",
+    "load_pair",
+    "source_states",
+    "static_check",
+]
+
+_LAZY = {
+    "check_answer": "lesr_torchrl.codegen.check",
+    "check_code": "lesr_torchrl.codegen.check",
+    "source_states": "lesr_torchrl.codegen.check",
+    "extract_code": "lesr_torchrl.codegen.extract",
+    "static_check": "lesr_torchrl.codegen.static",
+    "load_pair": "lesr_torchrl.codegen.sandbox",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'lesr_torchrl.codegen' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["CheckedCode", "Verdict"]
+__all__ = ["CheckedCode", "CodeRejected", "Verdict"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class Verdict:
 
     ``reason`` is written for the LLM: it is fed back verbatim when the answer is
     rejected. ``stage`` says where it failed: ``"extract"``, ``"static"``,
-    ``"load"``, ``"validate"``, ``"timeout"``, ``"crash"``, or ``"ok"``.
+    ``"load"``, ``"validate"``, ``"timeout"``, ``"memory"``, ``"crash"``, or ``"ok"``.
     """
 
     accepted: bool
@@ -51,3 +51,28 @@ class Verdict:
     answer: str = ""
     code: str = ""
     warnings: tuple[str, ...] = field(default_factory=tuple)
+
+
+class CodeRejected(Exception):
+    """Generated code failed a check; ``reason`` is written for the LLM to read.
+
+    Args:
+        reason: what was wrong and what to do about it (names the line when known).
+        stage: ``"extract"``, ``"static"``, ``"load"``, ``"validate"``, ``"timeout"``,
+            ``"memory"`` or ``"crash"``.
+        lineno: 1-based line in the extracted module, or ``None``.
+
+    Examples:
+        >>> err = CodeRejected("line 3: `import os` is not allowed", "static", 3)
+        >>> err.stage, err.lineno
+        ('static', 3)
+    """
+
+    def __init__(self, reason: str, stage: str = "static", lineno: int | None = None):
+        super().__init__(reason)
+        self.reason = reason
+        self.stage = stage
+        self.lineno = lineno
+
+    def __reduce__(self):  # picklable across processes despite the extra fields
+        return (type(self), (self.reason, self.stage, self.lineno))

@@ -1,0 +1,481 @@
+"""Static check of generated code: parse with ``ast`` and refuse before anything runs.
+
+Every refusal names the line and quotes it, and says what to write instead, because
+the reason goes back to the LLM verbatim. What is refused:
+
+* syntax errors; modules over :data:`MAX_CODE_CHARS` characters;
+* imports other than ``numpy`` (any alias, ``numpy.linalg``, ``numpy.fft``,
+  ``from numpy import name`` for an allowed name), ``math`` and type-hint names from
+  ``typing``;
+* the names ``__import__ eval exec compile open input globals locals vars getattr
+  setattr delattr hasattr type object super dir help breakpoint memoryview id exit
+  quit SystemExit KeyboardInterrupt BaseException GeneratorExit os sys ...``
+  (unless the code binds the name itself) and every name starting with ``__``;
+* attribute names starting with ``_`` (``().__class__.__subclasses__()`` and its
+  relatives), ``format``/``format_map`` (``"{0.__class__}".format(x)``), frame,
+  generator and traceback attributes, numpy names outside the allowlist
+  (``np.save``, ``np.load``, ``np.lib``, ``np.random`` ...);
+* ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
+  function writing into or calling a mutating method on a module-level variable,
+  mutable default arguments: all of them keep state between calls;
+* classes, ``async``, ``match``, decorators, module-level statements other than imports,
+  constants, functions and docstrings;
+* a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
+  called with exactly one argument.
+
+Finally RestrictedPython compiles the module with its own policy as a second layer.
+"""
+
+from __future__ import annotations
+
+import ast
+import difflib
+
+from lesr_torchrl.codegen.types import CodeRejected
+
+__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "static_check"]
+
+MAX_CODE_CHARS = 60_000  # real answers are 1-5 kB; longer text is not a module to run
+REQUIRED_FUNCTIONS = ("revise_state", "intrinsic_reward")
+
+_ALLOWED_MODULES = ("numpy", "math", "numpy.linalg", "numpy.fft", "typing")
+
+_STATE_HINT = (
+    "The functions must keep no state between calls: a 'previous state' (or a counter, "
+    "cache or history) kept in a module-level variable breaks under batched envs and "
+    "across episodes, because revise_state and intrinsic_reward are called on states "
+    "of many environments and episodes, in any order. Compute every feature from the "
+    "argument alone."
+)
+
+_FORBIDDEN_NAMES: dict[str, str] = {}
+for _names, _why in (
+    (("eval", "exec", "compile"), "running code from strings is not allowed"),
+    (("open", "input", "print_function"), "file and console access is not allowed"),
+    (
+        (
+            "globals",
+            "locals",
+            "vars",
+            "getattr",
+            "setattr",
+            "delattr",
+            "hasattr",
+            "type",
+            "object",
+            "super",
+            "dir",
+            "help",
+            "id",
+            "memoryview",
+            "classmethod",
+            "staticmethod",
+            "property",
+            "issubclass",
+            "format",
+        ),
+        "introspection is not allowed: write plain numerical code",
+    ),
+    (
+        ("breakpoint", "exit", "quit", "SystemExit", "KeyboardInterrupt"),
+        "ending or interrupting the process is not allowed",
+    ),
+    (("BaseException", "GeneratorExit"), "catch specific exceptions such as ValueError"),
+    (
+        ("os", "sys", "subprocess", "ctypes", "importlib", "builtins", "signal", "shutil"),
+        "only numpy (as np) and math are available",
+    ),
+    (("copyright", "credits", "license"), "this name is not available"),
+):
+    for _n in _names:
+        _FORBIDDEN_NAMES[_n] = _why
+
+_INSPECT_ATTRS = frozenset(
+    """
+    gi_frame gi_code gi_yieldfrom gi_running cr_frame cr_code cr_await ag_frame
+    ag_code f_globals f_locals f_builtins f_back f_code f_lasti f_trace tb_frame
+    tb_next tb_lasti co_code co_consts co_names mro func_globals func_code
+    """.split()
+)
+_FORMAT_ATTRS = frozenset(["format", "format_map"])
+_MUTATORS = frozenset(
+    """
+    append extend insert pop remove clear update setdefault popitem add discard sort
+    reverse fill resize put itemset setfield setflags partition
+    intersection_update difference_update symmetric_difference_update
+    """.split()
+)
+_TOP_LEVEL_OK = (
+    ast.Import,
+    ast.ImportFrom,
+    ast.FunctionDef,
+    ast.Assign,
+    ast.AnnAssign,
+    ast.AugAssign,
+    ast.Pass,
+)
+
+
+def _quote(lines: list[str], lineno: int | None) -> str:
+    if lineno is None or not 1 <= lineno <= len(lines):
+        return ""
+    text = lines[lineno - 1].strip()
+    if len(text) > 80:
+        text = text[:77] + "..."
+    return f" (`{text}`)"
+
+
+class _Checker:
+    def __init__(self, code: str):
+        self.code = code
+        self.lines = code.splitlines()
+
+    def reject(self, node: ast.AST | None, message: str) -> CodeRejected:
+        lineno = getattr(node, "lineno", None) if node is not None else None
+        where = f"line {lineno}{_quote(self.lines, lineno)}: " if lineno else ""
+        return CodeRejected(where + message, "static", lineno)
+
+    def run(self) -> None:
+        if len(self.code) > MAX_CODE_CHARS:
+            raise CodeRejected(
+                f"the code is {len(self.code)} characters long (limit {MAX_CODE_CHARS}); "
+                "return only the two functions and their helpers",
+                "static",
+            )
+        try:
+            tree = ast.parse(self.code, filename="<generated>")
+        except SyntaxError as err:
+            lineno = err.lineno
+            raise CodeRejected(
+                f"SyntaxError at line {lineno}{_quote(self.lines, lineno)}: {err.msg}. "
+                "Return one complete, valid Python module.",
+                "static",
+                lineno,
+            ) from None
+        except (RecursionError, MemoryError, ValueError) as err:
+            raise CodeRejected(
+                f"the code cannot be parsed ({type(err).__name__}: it is too deeply "
+                "nested or contains invalid characters); write flat, simple expressions",
+                "static",
+            ) from None
+        self.module_names = self._module_bindings(tree)
+        self.bound = self._all_bindings(tree)
+        self.numpy_aliases, self.math_aliases = self._aliases(tree)
+        self._top_level(tree)
+        for node in ast.walk(tree):
+            self._node(node)
+        self._functions(tree)
+        self._purity(tree)
+        from lesr_torchrl.codegen.sandbox import compile_module
+
+        compile_module(self.code)
+
+    # -- bindings ---------------------------------------------------------------
+
+    @staticmethod
+    def _module_bindings(tree: ast.Module) -> set[str]:
+        names: set[str] = set()
+        for stmt in tree.body:
+            if isinstance(stmt, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+                targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
+                for t in targets:
+                    for n in ast.walk(t):
+                        if isinstance(n, ast.Name):
+                            names.add(n.id)
+        return names
+
+    @staticmethod
+    def _all_bindings(tree: ast.Module) -> set[str]:
+        names: set[str] = set()
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store):
+                names.add(n.id)
+            elif isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names.add(n.name)
+            elif isinstance(n, ast.arg):
+                names.add(n.arg)
+            elif isinstance(n, ast.alias):
+                names.add((n.asname or n.name).split(".")[0])
+        return names
+
+    @staticmethod
+    def _aliases(tree: ast.Module) -> tuple[set[str], set[str]]:
+        numpy_names = {"np", "numpy"}
+        math_names = {"math"}
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Import):
+                for a in n.names:
+                    if a.name == "numpy" or (a.name.startswith("numpy.") and not a.asname):
+                        numpy_names.add((a.asname or a.name).split(".")[0])
+                    elif a.name == "math":
+                        math_names.add(a.asname or "math")
+        return numpy_names, math_names
+
+    # -- structure --------------------------------------------------------------
+
+    def _top_level(self, tree: ast.Module) -> None:
+        for stmt in tree.body:
+            if isinstance(stmt, _TOP_LEVEL_OK):
+                continue
+            if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+                continue  # docstring or stray string
+            if isinstance(stmt, (ast.ClassDef, ast.AsyncFunctionDef)):
+                continue  # refused with its own reason in _node
+            kind = "expression" if isinstance(stmt, ast.Expr) else type(stmt).__name__.lower()
+            raise self.reject(
+                stmt,
+                f"a module-level {kind} statement runs code when the module is loaded; "
+                "the module may only import numpy/math and define constants and "
+                "functions. Remove example usage and tests.",
+            )
+
+    def _node(self, node: ast.AST) -> None:
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name not in _ALLOWED_MODULES:
+                    raise self.reject(
+                        node,
+                        f"`import {a.name}` is not allowed: only numpy and math may be "
+                        "imported, and the functions may only compute from their argument",
+                    )
+        elif isinstance(node, ast.ImportFrom):
+            self._import_from(node)
+        elif isinstance(node, ast.Name):
+            self._name(node)
+        elif isinstance(node, ast.Attribute):
+            self._attribute(node)
+        elif isinstance(node, (ast.Global, ast.Nonlocal)):
+            word = "global" if isinstance(node, ast.Global) else "nonlocal"
+            raise self.reject(
+                node, f"`{word} {', '.join(node.names)}` is not allowed. {_STATE_HINT}"
+            )
+        elif isinstance(node, ast.ClassDef):
+            raise self.reject(node, "class definitions are not allowed; write plain functions")
+        elif isinstance(node, ast.Match):
+            raise self.reject(node, "`match` statements are not allowed; use if/elif")
+        elif isinstance(node, (ast.AsyncFunctionDef, ast.Await, ast.AsyncFor, ast.AsyncWith)):
+            raise self.reject(node, "async code is not allowed; write plain functions")
+        elif isinstance(node, (ast.FunctionDef, ast.Lambda)):
+            self._defaults(node)
+            if isinstance(node, ast.FunctionDef) and node.decorator_list:
+                raise self.reject(
+                    node.decorator_list[0],
+                    f"decorators are not allowed (on `{node.name}`); write plain functions",
+                )
+
+    def _import_from(self, node: ast.ImportFrom) -> None:
+        from lesr_torchrl.codegen.sandbox import NUMPY_ALLOWED, allowed_names
+
+        module = node.module or ""
+        if node.level or module not in _ALLOWED_MODULES:
+            raise self.reject(
+                node,
+                f"`from {'.' * node.level}{module} import ...` is not allowed: only numpy "
+                "and math may be imported",
+            )
+        for a in node.names:
+            if a.name == "*":
+                raise self.reject(
+                    node, f"`from {module} import *` is not allowed; use `import {module}`"
+                )
+            allowed = NUMPY_ALLOWED if module == "numpy" else allowed_names(module)
+            if a.name not in allowed:
+                raise self.reject(
+                    node,
+                    f"`{module}.{a.name}` is not available to generated code (only pure "
+                    f"numerical functions of {module} are)",
+                )
+
+    def _name(self, node: ast.Name) -> None:
+        name = node.id
+        if name.startswith("__"):
+            raise self.reject(node, f"the name `{name}` is not allowed (names starting with `__`)")
+        why = _FORBIDDEN_NAMES.get(name)
+        if why and name not in self.bound and isinstance(node.ctx, ast.Load):
+            raise self.reject(node, f"`{name}` is not available: {why}")
+
+    def _attribute(self, node: ast.Attribute) -> None:
+        attr = node.attr
+        if attr.startswith("_"):
+            raise self.reject(
+                node,
+                f"attribute `{attr}` is not allowed: names starting with `_` reach "
+                "interpreter internals; write plain numerical code",
+            )
+        if attr in _FORMAT_ATTRS:
+            raise self.reject(
+                node,
+                f"`.{attr}(...)` is not allowed (format strings can reach object "
+                "internals); the functions need no strings",
+            )
+        if attr in _INSPECT_ATTRS:
+            raise self.reject(node, f"attribute `{attr}` (frame/code introspection) is not allowed")
+        if not isinstance(node.ctx, ast.Load):
+            raise self.reject(
+                node,
+                f"assigning or deleting an attribute (`.{attr}`) is not allowed: "
+                f"attributes stored on functions or objects keep state. {_STATE_HINT}",
+            )
+        base = node.value
+        if isinstance(base, ast.Name) and base.id not in self.module_names:
+            self._module_attribute(node, base.id, attr)
+        elif (
+            isinstance(base, ast.Attribute)
+            and isinstance(base.value, ast.Name)
+            and base.value.id in self.numpy_aliases
+            and base.attr in ("linalg", "fft")
+        ):
+            self._module_attribute(node, f"numpy.{base.attr}", attr)
+
+    def _module_attribute(self, node: ast.AST, base: str, attr: str) -> None:
+        from lesr_torchrl.codegen.sandbox import NUMPY_ALLOWED, allowed_names
+
+        if base in self.numpy_aliases:
+            label, allowed = "np", NUMPY_ALLOWED
+        elif base in self.math_aliases:
+            label, allowed = "math", allowed_names("math")
+        elif base in ("numpy.linalg", "numpy.fft"):
+            label, allowed = "np." + base.split(".")[1], allowed_names(base)
+        else:
+            return
+        if attr in allowed:
+            return
+        if label == "np" and attr == "random":
+            raise self.reject(
+                node,
+                "`np.random` is not available: revise_state and intrinsic_reward must be "
+                "deterministic functions of their argument",
+            )
+        raise self.reject(
+            node,
+            f"`{label}.{attr}` is not available to generated code: only pure numerical "
+            f"functions of {label} are (no file, process or system access)",
+        )
+
+    def _defaults(self, node: ast.FunctionDef | ast.Lambda) -> None:
+        for d in [*node.args.defaults, *node.args.kw_defaults]:
+            if d is None:
+                continue
+            if not _is_constant(d):
+                raise self.reject(
+                    d,
+                    "default argument values must be constants (numbers, strings, None, "
+                    f"tuples of them): a mutable default keeps state. {_STATE_HINT}",
+                )
+
+    def _functions(self, tree: ast.Module) -> None:
+        defined = {s.name: s for s in tree.body if isinstance(s, ast.FunctionDef)}
+        for name in REQUIRED_FUNCTIONS:
+            fn = defined.get(name)
+            if fn is None:
+                raise self._missing(tree, name, defined)
+            args = fn.args
+            positional = [*args.posonlyargs, *args.args]
+            required = len(positional) - len(args.defaults)
+            kw_required = [
+                a.arg for a, d in zip(args.kwonlyargs, args.kw_defaults, strict=True) if d is None
+            ]
+            if (required != 1 and not (required == 0 and args.vararg)) or kw_required:
+                sig = ast.unparse(args)
+                raise self.reject(
+                    fn,
+                    f"`{name}({sig})` must take exactly one argument "
+                    f"(`def {name}({'s' if name == 'revise_state' else 'updated_s'}):`)",
+                )
+
+    def _missing(
+        self, tree: ast.Module, name: str, defined: dict[str, ast.FunctionDef]
+    ) -> CodeRejected:
+        nested = [
+            n
+            for n in ast.walk(tree)
+            if isinstance(n, ast.FunctionDef) and n.name == name and n not in defined.values()
+        ]
+        if nested:
+            return self.reject(
+                nested[0], f"`{name}` must be defined at module level, not inside another block"
+            )
+        close = difflib.get_close_matches(name, list(defined), n=1, cutoff=0.5)
+        key = name.split("_")[-1]  # "state" / "reward"
+        close = close or [n for n in defined if key in n.lower()]
+        if close:
+            got = defined[close[0]]
+            return self.reject(
+                got,
+                f"no function named `{name}` is defined; found `{close[0]}`: rename it to `{name}`",
+            )
+        have = ", ".join(f"`{n}`" for n in defined) or "none"
+        return CodeRejected(
+            f"no function named `{name}` is defined (functions found: {have}); define both "
+            "`revise_state(s)` and `intrinsic_reward(updated_s)` at module level",
+            "static",
+        )
+
+    # -- purity -----------------------------------------------------------------
+
+    def _purity(self, tree: ast.Module) -> None:
+        module_vars = self.module_names - self.numpy_aliases - self.math_aliases
+        if not module_vars:
+            return
+        for fn in (n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.Lambda))):
+            local = {a.arg for a in ast.walk(fn.args) if isinstance(a, ast.arg)}
+            body = fn.body if isinstance(fn, ast.FunctionDef) else [fn.body]
+            nodes = [n for stmt in body for n in ast.walk(stmt)]
+            local |= {
+                n.id for n in nodes if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+            }
+            shared = module_vars - local
+            fname = getattr(fn, "name", "lambda")
+            for n in nodes:
+                hits: list[str | None] = []
+                if isinstance(n, ast.Subscript) and not isinstance(n.ctx, ast.Load):
+                    hits.append(_root_name(n.value))
+                if isinstance(n, ast.Call):
+                    if isinstance(n.func, ast.Attribute) and n.func.attr in _MUTATORS:
+                        hits.append(_root_name(n.func.value))
+                    hits += [_root_name(kw.value) for kw in n.keywords if kw.arg == "out"]
+                for hit in hits:
+                    if hit is not None and hit in shared:
+                        raise self.reject(
+                            n,
+                            f"`{fname}` modifies the module-level variable `{hit}`. {_STATE_HINT}",
+                        )
+
+
+def _root_name(node: ast.AST) -> str | None:
+    while isinstance(node, (ast.Attribute, ast.Subscript)):
+        node = node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def _is_constant(node: ast.AST) -> bool:
+    if isinstance(node, ast.Constant):
+        return True
+    if isinstance(node, ast.UnaryOp):
+        return _is_constant(node.operand)
+    if isinstance(node, ast.Tuple):
+        return all(_is_constant(e) for e in node.elts)
+    return False
+
+
+def static_check(code: str) -> None:
+    """Check generated code without running it.
+
+    Args:
+        code: the module source (from :func:`extract_code`).
+
+    Raises:
+        CodeRejected: ``stage="static"``; ``reason`` names and quotes the line and says
+            what to do.
+
+    Examples:
+        >>> static_check("import numpy as np\\n"
+        ...              "def revise_state(s):\\n    return s\\n"
+        ...              "def intrinsic_reward(updated_s):\\n    return 0.0\\n")
+        >>> try:
+        ...     static_check("import os\\n")
+        ... except CodeRejected as err:
+        ...     print(err.reason)
+        line 1 (`import os`): `import os` is not allowed: only numpy and math may be imported, and the functions may only compute from their argument
+    """
+    _Checker(code).run()
