@@ -1,4 +1,32 @@
-"""transforms"""
+"""TorchRL transforms of LESR: the source state, the LLM features and the intrinsic reward.
+
+Keys written (all float32): ``"source_state"`` (d), ``"lesr_features"`` (n),
+``"joint_state"`` (d + n), ``"extrinsic_reward"``, ``"intrinsic_reward"``, ``"reward"``
+(training reward), ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"`` and,
+for robotics tasks, ``"success"``.
+"""
 
 from __future__ import annotations
 
+from lesr_torchrl.transforms._functions import CandidateFunctionError
+from lesr_torchrl.transforms.factory import (
+    MODES,
+    lesr_transforms,
+    make_env,
+    nonfinite_counts,
+    policy_key,
+)
+from lesr_torchrl.transforms.reward import IntrinsicReward
+from lesr_torchrl.transforms.state import SourceState, StateRepresentation
+
+__all__ = [
+    "MODES",
+    "CandidateFunctionError",
+    "IntrinsicReward",
+    "SourceState",
+    "StateRepresentation",
+    "lesr_transforms",
+    "make_env",
+    "nonfinite_counts",
+    "policy_key",
+]

@@ -1,0 +1,510 @@
+"""Lipschitz constants of the reward with respect to the state: per dimension over
+trajectories (the paper's feedback, Eq. 2-3), of a whole dataset (Definition 1), and the
+spectral-norm bound of a critic.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+__all__ = [
+    "DEFAULT_EPS",
+    "DEFAULT_TAU",
+    "LipschitzMonitor",
+    "dataset_lipschitz",
+    "discounted_returns",
+    "spectral_norm_bound",
+    "trajectory_lipschitz",
+]
+
+logger = logging.getLogger(__name__)
+
+# Added to every gap |x_(k+1) - x_k| (design contract): tied values of a dimension with
+# different rewards give |dr| / eps instead of a division by zero. 1e-6 is far below the
+# spread of any MuJoCo / robotics state dimension over a trajectory.
+DEFAULT_EPS = 1e-6
+# Weight of the running value in C <- tau * C + (1 - tau) * C_T (paper Eq. 3). The paper
+# gives no value; 0.9 averages over roughly the last ten trajectories.
+DEFAULT_TAU = 0.9
+
+
+def trajectory_lipschitz(
+    states: torch.Tensor, rewards: torch.Tensor, *, eps: float = DEFAULT_EPS
+) -> torch.Tensor:
+    """Per-dimension Lipschitz constant of one trajectory (paper Eq. 2).
+
+    For each dimension i: sort the trajectory by ``states[:, i]`` and take
+    ``max_k |r_(k+1) - r_k| / (|x_(k+1) - x_k| + eps)``. Tied values are treated as one
+    group so the result does not depend on the order of ties: within a group of equal
+    ``x`` the value is ``(max r - min r) / eps``, between consecutive groups the largest
+    reward difference across them over ``gap + eps``. This equals the all-pairs
+    ``max_(j,k) |r_j - r_k| / (|x_j - x_k| + eps)`` (exactly when ``eps = 0`` for the
+    pairs with distinct values; within ``(k - 1) * eps / gap`` relative otherwise).
+    Vectorized: one sort over all dimensions, no loop over steps.
+
+    Args:
+        states: ``[T, D]`` states.
+        rewards: ``[T]`` rewards (``[T, 1]`` accepted).
+        eps: added to each gap.
+
+    Returns:
+        ``[D]`` float64; zeros when ``T < 2``.
+
+    Examples:
+        >>> x = torch.tensor([[0.0], [1.0], [3.0]])
+        >>> trajectory_lipschitz(x, torch.tensor([0.0, 2.0, 3.0]), eps=0.0)
+        tensor([2.], dtype=torch.float64)
+    """
+    x = torch.as_tensor(states).to(torch.float64)
+    r = torch.as_tensor(rewards).to(torch.float64).reshape(-1)
+    if x.ndim != 2 or x.shape[0] != r.shape[0]:
+        raise ValueError(f"states must be [T, D] and rewards [T]; got {x.shape} and {r.shape}")
+    t, d = x.shape
+    if t < 2:
+        return torch.zeros(d, dtype=torch.float64)
+    # Lexicographic (x, r) order: sort by r, then a stable sort by x, so that inside a
+    # tie group the rewards are ascending (first = min, last = max).
+    by_r = torch.argsort(r, stable=True)
+    order = by_r[torch.argsort(x[by_r], dim=0, stable=True)]  # [T, D]
+    xs = x.gather(0, order)
+    rs = r[order]
+    new_group = torch.ones_like(xs, dtype=torch.bool)
+    new_group[1:] = xs[1:] != xs[:-1]
+    gid = torch.cumsum(new_group.long(), 0) - 1  # [T, D] group index per dimension
+    n_groups = gid[-1] + 1  # [D]
+    gmin = torch.full_like(xs, math.inf).scatter_reduce(0, gid, rs, "amin")
+    gmax = torch.full_like(xs, -math.inf).scatter_reduce(0, gid, rs, "amax")
+    gx = torch.zeros_like(xs).scatter(0, gid, xs)
+    valid = torch.arange(t).unsqueeze(1) < n_groups  # [T, D]
+    within = torch.where(valid, (gmax - gmin) / eps if eps > 0 else _inf_if_pos(gmax - gmin), 0.0)
+    pair = valid[1:] & valid[:-1]
+    cross = torch.maximum((gmax[1:] - gmin[:-1]).abs(), (gmax[:-1] - gmin[1:]).abs())
+    across = torch.where(pair, cross / (gx[1:] - gx[:-1] + eps), 0.0)
+    return torch.maximum(within.amax(0), across.amax(0))
+
+
+def _inf_if_pos(spread: torch.Tensor) -> torch.Tensor:
+    return torch.where(spread > 0, math.inf, 0.0).to(spread.dtype)
+
+
+def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
+    """``G_t = sum_(k >= t) gamma^(k - t) r_k`` over one complete trajectory (float64).
+
+    Vectorized as a reversed cumulative sum of ``gamma^k r_k`` rescaled by
+    ``gamma^-t``, in float64; trajectories so long that ``gamma^T`` underflows are done
+    in blocks.
+
+    Args:
+        rewards: ``[T]`` rewards.
+        gamma: discount factor in ``(0, 1]``.
+
+    Examples:
+        >>> discounted_returns(torch.tensor([1.0, 1.0, 1.0]), 0.5)
+        tensor([1.7500, 1.5000, 1.0000], dtype=torch.float64)
+    """
+    r = torch.as_tensor(rewards).to(torch.float64).reshape(-1)
+    if not 0.0 < gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+    # Blocks short enough that gamma^-block stays far from overflow.
+    block = r.shape[0] if gamma == 1.0 else max(1, int(200.0 / -math.log(gamma)))
+    out = torch.empty_like(r)
+    carry = torch.zeros((), dtype=torch.float64)
+    for end in range(r.shape[0], 0, -block):
+        start = max(0, end - block)
+        chunk = r[start:end]
+        powers = gamma ** torch.arange(chunk.shape[0], dtype=torch.float64)
+        tail = torch.flip(torch.cumsum(torch.flip(chunk * powers, [0]), 0), [0]) / powers
+        out[start:end] = tail + carry * gamma ** torch.arange(
+            chunk.shape[0], 0, -1, dtype=torch.float64
+        )
+        carry = out[start]
+    return out
+
+
+def spectral_norm_bound(module: torch.nn.Module) -> float:
+    """Product of the spectral norms of the module's ``Linear`` weights.
+
+    With 1-Lipschitz activations (ReLU, tanh) this bounds the network's Lipschitz
+    constant (the paper's LESR(SN) feedback). Pass one Q-network: for a twin critic
+    the product over both networks would not be a bound of either.
+
+    Args:
+        module: the critic (any module; its ``torch.nn.Linear`` layers are used, in
+            ``module.modules()`` order, including lazy ones once initialized).
+
+    Examples:
+        >>> net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 1))
+        >>> bound = spectral_norm_bound(net)
+        >>> bound > 0
+        True
+    """
+    bound = 1.0
+    found = False
+    for layer in module.modules():
+        if isinstance(layer, torch.nn.Linear) and not isinstance(
+            layer.weight, torch.nn.parameter.UninitializedParameter
+        ):
+            weight = layer.weight.detach().to(torch.float64)
+            bound *= float(torch.linalg.matrix_norm(weight, ord=2))
+            found = True
+    if not found:
+        raise ValueError(
+            "spectral_norm_bound: the module has no initialized torch.nn.Linear layer; pass "
+            "the critic network (run one forward pass first if it uses lazy layers)"
+        )
+    return bound
+
+
+def dataset_lipschitz(
+    x: torch.Tensor | np.ndarray,
+    y: torch.Tensor | np.ndarray,
+    *,
+    exact_max: int = 4096,
+    k: int = 10,
+    chunk: int = 1024,
+    neighbours: str = "auto",
+) -> float:
+    """Global Lipschitz constant of a dataset: ``sup ||y_i - y_j|| / ||x_i - x_j||``.
+
+    The paper's Definition 1 (Figure 3: states or ``F(s)`` against rewards). Pairs of
+    identical states are left out (the ratio is undefined). Up to ``exact_max`` points
+    every pair is compared (chunked, so memory stays ``chunk x N``). Above that the
+    supremum is estimated over each point's ``k`` nearest neighbours in state space
+    (the supremum of a smooth-ish map is reached on close pairs): with scikit-learn
+    installed by a KD-tree / ball tree, else by chunked ``torch.cdist`` top-k (both
+    give the same neighbours up to ties). The estimate is a lower bound of the exact
+    value.
+
+    Args:
+        x: ``[N, D]`` states.
+        y: ``[N]`` or ``[N, m]`` labels (rewards).
+        exact_max: largest N computed exactly.
+        k: neighbours per point for the approximation.
+        chunk: rows per block of the pairwise computations.
+        neighbours: ``"auto"`` (scikit-learn when installed), ``"sklearn"`` or ``"torch"``.
+
+    Examples:
+        >>> x = torch.tensor([[0.0], [1.0], [3.0]])
+        >>> dataset_lipschitz(x, torch.tensor([0.0, 2.0, 3.0]))
+        2.0
+    """
+    xs = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x)
+    xs = xs.to(torch.float64).reshape(xs.shape[0], -1)
+    ys = torch.as_tensor(np.asarray(y) if not isinstance(y, torch.Tensor) else y)
+    ys = ys.to(torch.float64).reshape(xs.shape[0], -1)
+    n = xs.shape[0]
+    if n < 2:
+        return 0.0
+    if n <= exact_max:
+        best = 0.0
+        for start in range(0, n, chunk):
+            dx = torch.cdist(xs[start : start + chunk], xs)
+            dy = torch.cdist(ys[start : start + chunk], ys)
+            ratio = torch.where(dx > 0, dy / dx.clamp_min(1e-300), 0.0)
+            best = max(best, float(ratio.max()))
+        return best
+    k = min(k, n - 1)
+    if neighbours not in ("auto", "sklearn", "torch"):
+        raise ValueError(f"neighbours must be 'auto', 'sklearn' or 'torch', got {neighbours!r}")
+    idx = _nearest(xs, k, chunk, neighbours)  # [N, k]
+    dx = (xs.unsqueeze(1) - xs[idx]).norm(dim=-1)
+    dy = (ys.unsqueeze(1) - ys[idx]).norm(dim=-1)
+    ratio = torch.where(dx > 0, dy / dx.clamp_min(1e-300), 0.0)
+    return float(ratio.max())
+
+
+def _nearest(xs: torch.Tensor, k: int, chunk: int, method: str) -> torch.Tensor:
+    """Indices of each point's k nearest other points, ``[N, k]``."""
+    if method != "torch":
+        try:
+            from sklearn.neighbors import NearestNeighbors
+        except ImportError:
+            if method == "sklearn":
+                raise ImportError(
+                    "neighbours='sklearn' needs scikit-learn: pip install scikit-learn, or "
+                    "pass neighbours='torch'"
+                ) from None
+        else:
+            tree = NearestNeighbors(n_neighbors=k + 1).fit(xs.numpy())
+            idx = tree.kneighbors(xs.numpy(), return_distance=False)
+            own = idx == np.arange(xs.shape[0])[:, None]
+            # Drop the point itself (usually column 0, not always when duplicates exist).
+            keep = np.where(own.any(1, keepdims=True), ~own, np.arange(k + 1) < k)
+            return torch.from_numpy(idx[keep].reshape(xs.shape[0], k))
+    out = []
+    for start in range(0, xs.shape[0], chunk):
+        dist = torch.cdist(xs[start : start + chunk], xs)
+        rows = torch.arange(start, start + dist.shape[0])
+        dist[torch.arange(dist.shape[0]), rows] = math.inf  # not itself
+        out.append(dist.topk(k, largest=False).indices)
+    return torch.cat(out)
+
+
+class LipschitzMonitor:
+    """Per-dimension Lipschitz constants of the reward w.r.t. the joint state, on a collector.
+
+    Attached with :meth:`attach` through the collector's own ``post_collect_hook``; each
+    collected batch is split into trajectories by episode boundaries (``done`` or
+    ``truncated`` under ``"next"``, and changes of ``("collector", "traj_ids")`` when
+    present). A trajectory cut by the end of a batch is kept per sub-env and completed
+    by the next batch; only complete trajectories count. Batches of a collector with
+    ``split_trajs=True`` (padded, ``("collector", "mask")``) are read row by row; there
+    a trajectory counts only when it ends inside the batch. Each one gives
+    ``C_T = trajectory_lipschitz(s_c, r)`` and the running value is soft-updated,
+    ``C <- tau * C + (1 - tau) * C_T`` (the first trajectory initializes ``C``).
+
+    The joint state ``s_c`` is the concatenation of ``state_keys`` read at the root of
+    the batch (the state ``s_t`` in which the action was taken), paired with the
+    reward of that transition (``("next", reward_key)``). Missing keys are skipped
+    (the baseline has no ``"lesr_features"``).
+
+    Modes:
+        - ``"reward"``: the extrinsic reward (paper Eq. 2).
+        - ``"return"``: the discounted return from each step (``gamma``), for sparse or
+          discontinuous rewards (LESR(DR)).
+        - ``"spectral"``: the product of the spectral norms of ``critic``'s weight
+          matrices (LESR(SN)), computed when :meth:`summary` is called and reported
+          under ``"spectral_norm"``; the per-dimension values are still tracked
+          against the reward, for the report. The critic may be set later
+          (``monitor.critic = q_net``).
+
+    Args:
+        state_keys: keys concatenated into ``s_c``, source state first.
+        reward_key: the reward under ``"next"`` (default: the extrinsic part).
+        mode: ``"reward"``, ``"return"`` or ``"spectral"``.
+        gamma: discount for mode ``"return"``.
+        tau: soft-update weight of the running value (:data:`DEFAULT_TAU`).
+        eps: added to each gap (:data:`DEFAULT_EPS`).
+        critic: the Q-network whose bound :meth:`summary` reports (any mode).
+        names: names of the source dims (or of every dim); extra dims are named
+            ``"feature_<i>"``. Default ``"s_<i>"``; pass ``[d.name for d in task.dims]``.
+
+    Examples:
+        >>> monitor = LipschitzMonitor(names=["x", "v"])
+        >>> monitor.attach(collector)  # doctest: +SKIP
+        >>> for batch in collector:  # doctest: +SKIP
+        ...     ...
+        >>> monitor.summary()["names"]  # doctest: +SKIP
+        ['x', 'v', 'feature_0']
+    """
+
+    def __init__(
+        self,
+        state_keys: Sequence[str] = ("source_state", "lesr_features"),
+        reward_key: str = "extrinsic_reward",
+        *,
+        mode: str = "reward",
+        gamma: float = 0.99,
+        tau: float = DEFAULT_TAU,
+        eps: float = DEFAULT_EPS,
+        critic: torch.nn.Module | None = None,
+        names: Sequence[str] | None = None,
+    ):
+        if mode not in ("reward", "return", "spectral"):
+            raise ValueError(f"mode must be 'reward', 'return' or 'spectral', got {mode!r}")
+        if not 0.0 <= tau <= 1.0:
+            raise ValueError(f"tau must be in [0, 1], got {tau}")
+        self.state_keys = tuple(state_keys)
+        self.reward_key = reward_key
+        self.mode = mode
+        self.gamma = float(gamma)
+        self.tau = float(tau)
+        self.eps = float(eps)
+        self.critic = critic
+        self.names = None if names is None else list(names)
+        self.values: torch.Tensor | None = None
+        self.n_trajectories = 0
+        self.source_dim = 0
+        self._pending: dict[int, dict[str, torch.Tensor]] = {}
+        self._key_sizes: dict[str, int] = {}
+
+    def attach(self, collector: Any) -> LipschitzMonitor:
+        """Registers :meth:`update` as the collector's ``post_collect_hook``.
+
+        An existing hook keeps running, before this one.
+
+        Args:
+            collector: a ``torchrl.collectors.Collector`` (any collector with
+                ``post_collect_hook``).
+        """
+        previous = getattr(collector, "post_collect_hook", None)
+        if previous is None:
+            collector.post_collect_hook = self.update
+        else:
+
+            def hook(batch: TensorDictBase) -> None:
+                previous(batch)
+                self.update(batch)
+
+            collector.post_collect_hook = hook
+        return self
+
+    def __call__(self, batch: TensorDictBase) -> None:
+        self.update(batch)
+
+    def update(self, batch: TensorDictBase) -> int:
+        """Adds the complete trajectories of one collected batch; returns how many.
+
+        Args:
+            batch: ``[T]`` or ``[*env_batch, T]`` (time last, as collectors give it).
+        """
+        states, rewards, ends, traj, mask = self._read(batch)
+        added = 0
+        for env in range(states.shape[0]):
+            rows = (states[env], rewards[env], ends[env], traj[env])
+            if mask is not None:  # split_trajs=True: padded rows, one trajectory each
+                rows = tuple(value[mask[env]] for value in rows)
+                if rows[0].shape[0] == 0:
+                    continue
+            added += self._consume(env, *rows)
+        return added
+
+    def _read(self, batch: TensorDictBase):
+        parts = []
+        for key in self.state_keys:
+            value = batch.get(key, None)
+            if value is None:
+                continue
+            self._key_sizes[key] = value.shape[-1]
+            parts.append(value.to(torch.float64))
+        if not parts:
+            raise KeyError(
+                f"LipschitzMonitor: none of {self.state_keys} is in the batch (keys: "
+                f"{list(batch.keys())}); pass the state keys the env writes"
+            )
+        if not self.source_dim:
+            self.source_dim = parts[0].shape[-1]
+        states = torch.cat(parts, -1)
+        lead = batch.batch_size
+        rewards = batch.get(("next", self.reward_key)).to(torch.float64).reshape(*lead)
+        ends = batch.get(("next", "done")).reshape(*lead).clone()
+        truncated = batch.get(("next", "truncated"), None)
+        if truncated is not None:
+            ends |= truncated.reshape(*lead)
+        traj = batch.get(("collector", "traj_ids"), None)
+        traj = torch.full(lead, -1, dtype=torch.long) if traj is None else traj.reshape(*lead)
+        mask = batch.get(("collector", "mask"), None)
+        d = states.shape[-1]
+        # Time is the last batch dim; every leading dim is a sub-env.
+        return (
+            states.reshape(-1, lead[-1], d),
+            rewards.reshape(-1, lead[-1]),
+            ends.reshape(-1, lead[-1]),
+            traj.reshape(-1, lead[-1]),
+            None if mask is None else mask.reshape(-1, lead[-1]),
+        )
+
+    def _consume(self, env, states, rewards, ends, traj) -> int:
+        pending = self._pending.pop(env, None)
+        if pending is not None:
+            if pending["traj"][-1] >= 0 and traj[0] != pending["traj"][-1]:
+                pending = None  # the collector started a new trajectory: the old one is cut
+            else:
+                states = torch.cat((pending["states"], states))
+                rewards = torch.cat((pending["rewards"], rewards))
+                ends = torch.cat((pending["ends"], ends))
+                traj = torch.cat((pending["traj"], traj))
+        # A trajectory ends at a done step, or where the trajectory id changes.
+        cut = ends.clone()
+        cut[:-1] |= (traj[1:] != traj[:-1]) & (traj[:-1] >= 0)
+        stops = torch.nonzero(cut).reshape(-1).tolist()
+        start, added = 0, 0
+        for stop in stops:
+            # An id change without done/truncated is a trajectory the collector cut.
+            if ends[stop]:
+                self._add(states[start : stop + 1], rewards[start : stop + 1])
+                added += 1
+            start = stop + 1
+        if start < states.shape[0]:
+            self._pending[env] = {
+                "states": states[start:],
+                "rewards": rewards[start:],
+                "ends": ends[start:],
+                "traj": traj[start:],
+            }
+        return added
+
+    def _add(self, states: torch.Tensor, rewards: torch.Tensor) -> None:
+        target = rewards if self.mode != "return" else discounted_returns(rewards, self.gamma)
+        c_t = trajectory_lipschitz(states, target, eps=self.eps)
+        if self.values is None or self.values.shape != c_t.shape:
+            if self.values is not None:
+                logger.warning("state size changed from %d to %d dims", len(self.values), len(c_t))
+            self.values = c_t
+        else:
+            self.values = self.tau * self.values + (1.0 - self.tau) * c_t
+        self.n_trajectories += 1
+
+    def spectral_norm(self) -> float:
+        """The critic's spectral-norm bound (``nan`` without a critic)."""
+        return float("nan") if self.critic is None else spectral_norm_bound(self.critic)
+
+    def dim_names(self) -> list[str]:
+        """Names of the dims of ``s_c``: the source dims, then ``"feature_<i>"``."""
+        total = 0 if self.values is None else int(self.values.shape[0])
+        d = self.source_dim or total
+        source = list(self.names[:d]) if self.names else []
+        source += [f"s_{i}" for i in range(len(source), d)]
+        if self.names and len(self.names) == total:
+            return list(self.names)
+        return source + [f"feature_{i}" for i in range(total - d)]
+
+    def summary(self) -> dict[str, Any]:
+        """The plain summary the feedback prompt reads.
+
+        Returns:
+            ``{"values": [...], "names": [...], "source_dim": d, "mode": ...,
+            "n_trajectories": ..., "spectral_norm": ..., "tau": ..., "eps": ...,
+            "gamma": ...}``; ``values`` is empty before the first complete trajectory;
+            ``spectral_norm`` is ``nan`` without a critic.
+        """
+        values = [] if self.values is None else [float(v) for v in self.values]
+        return {
+            "values": values,
+            "names": self.dim_names() if values else [],
+            "source_dim": self.source_dim,
+            "mode": self.mode,
+            "n_trajectories": self.n_trajectories,
+            "spectral_norm": self.spectral_norm(),
+            "tau": self.tau,
+            "eps": self.eps,
+            "gamma": self.gamma,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Running values and counters (trajectories still in progress are not kept)."""
+        return {
+            "values": None if self.values is None else self.values.clone(),
+            "n_trajectories": self.n_trajectories,
+            "source_dim": self.source_dim,
+            "mode": self.mode,
+            "tau": self.tau,
+            "eps": self.eps,
+            "gamma": self.gamma,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict` output.
+
+        Args:
+            state: a dict from :meth:`state_dict`.
+        """
+        if state.get("mode", self.mode) != self.mode:
+            raise ValueError(
+                f"state is for mode {state['mode']!r} but this monitor is {self.mode!r}"
+            )
+        values = state.get("values")
+        self.values = None if values is None else torch.as_tensor(values, dtype=torch.float64)
+        self.n_trajectories = int(state.get("n_trajectories", 0))
+        self.source_dim = int(state.get("source_dim", 0))
+        self.tau = float(state.get("tau", self.tau))
+        self.eps = float(state.get("eps", self.eps))
+        self.gamma = float(state.get("gamma", self.gamma))
+        self._pending = {}

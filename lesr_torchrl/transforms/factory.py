@@ -1,0 +1,259 @@
+"""The LESR transform chain for a task and a validated pair, and the env that carries it.
+
+Modes (the paper's ablations); every mode writes the same keys, so baseline and LESR
+runs share one code path:
+
+============== ================= =================================== =================
+mode           policy reads      training ``reward``                 ``r_i`` computed
+============== ================= =================================== =================
+lesr           ``joint_state``   ``r + w * r_i``                     yes
+no_intrinsic   ``joint_state``   ``r`` (w = 0, "Ours w/o IR")        yes, logged
+no_state       ``source_state``  ``r + w * r_i`` ("Ours w/o SR")     yes
+intrinsic_only ``joint_state``   ``r_i`` ("Directly Intrinsic")      yes
+drop_source    ``lesr_features`` ``r + w * r_i`` (Figure "drop src") yes
+baseline       ``joint_state``   ``r`` (``joint_state == s``)        no (0)
+============== ================= =================================== =================
+
+``intrinsic_only`` trains on the LLM reward as the only signal, unscaled
+(``reward = r_i``): the paper's "Directly Intrinsic" trains "without extrinsic reward";
+scaling by a constant w would only rescale TD3's targets.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import torch
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.gym_like import BaseInfoDictReader
+from torchrl.envs.transforms import Compose, Transform
+
+from lesr_torchrl.codegen.types import CheckedCode
+from lesr_torchrl.tasks.base import Task
+from lesr_torchrl.transforms.reward import IntrinsicReward
+from lesr_torchrl.transforms.state import SourceState, StateRepresentation
+
+__all__ = ["MODES", "lesr_transforms", "make_env", "nonfinite_counts", "policy_key"]
+
+MODES = ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline")
+
+_POLICY_KEYS = {"no_state": "source_state", "drop_source": "lesr_features"}
+
+
+def policy_key(mode: str) -> str:
+    """The key the policy and the critic read for ``mode``.
+
+    Args:
+        mode: one of :data:`MODES`.
+
+    Examples:
+        >>> policy_key("lesr"), policy_key("no_state"), policy_key("baseline")
+        ('joint_state', 'source_state', 'joint_state')
+    """
+    _check_mode(mode)
+    return _POLICY_KEYS.get(mode, "joint_state")
+
+
+def _check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+
+
+def lesr_transforms(
+    task: Task,
+    code: CheckedCode | None,
+    *,
+    mode: str = "lesr",
+    intrinsic_weight: float | None = None,
+) -> Compose:
+    """The chain that turns a task's raw env into the LESR env.
+
+    ``SourceState`` (flatten to ``"source_state"``, float32) -> ``StateRepresentation``
+    (``"lesr_features"`` and ``"joint_state"``, source first) -> ``IntrinsicReward``
+    (``"extrinsic_reward"``, ``"intrinsic_reward"``, training ``"reward"``, and the
+    episode sums ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``). The
+    functions are loaded here from ``code.code`` with
+    :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
+
+    Args:
+        task: the task (its ``obs_parts`` say how to flatten the observation).
+        code: the validated pair; ``None`` only for ``mode="baseline"`` (ignored there).
+        mode: one of :data:`MODES` (see the module docstring).
+        intrinsic_weight: ``w``; defaults to ``task.intrinsic_weight``.
+
+    Examples:
+        >>> from lesr_torchrl.tasks import get_task, make_gym_env
+        >>> from torchrl.envs import GymWrapper, TransformedEnv
+        >>> task = get_task("Swimmer-v5")
+        >>> env = TransformedEnv(GymWrapper(make_gym_env(task)), lesr_transforms(task, None, mode="baseline"))
+        >>> env.reset()["joint_state"].shape
+        torch.Size([8])
+    """
+    _check_mode(mode)
+    w = task.intrinsic_weight if intrinsic_weight is None else float(intrinsic_weight)
+    d = task.source_dim
+    transforms: list[Transform] = [SourceState(task.obs_parts)]
+    if mode == "baseline":
+        transforms += [
+            StateRepresentation(None, source_dim=d, n_features=0),
+            IntrinsicReward(None, intrinsic_weight=0.0),
+        ]
+        return Compose(*transforms)
+    if code is None:
+        raise ValueError(
+            f"mode {mode!r} needs a validated pair of functions; pass the CheckedCode "
+            f"from check_code/check_answer, or use mode='baseline'"
+        )
+    if code.source_dim != d:
+        raise ValueError(
+            f"the code was validated for a source state of {code.source_dim} dims but "
+            f"task {task.id} has {d}; validate it on this task with check_code"
+        )
+    from lesr_torchrl.codegen import load_pair
+
+    revise_state, intrinsic_reward = load_pair(code.code, batched=code.batched)
+    extrinsic_weight, weight = {
+        "no_intrinsic": (1.0, 0.0),
+        "intrinsic_only": (0.0, 1.0),
+    }.get(mode, (1.0, w))
+    transforms += [
+        StateRepresentation(
+            revise_state, source_dim=d, n_features=code.n_features, batched=code.batched
+        ),
+        IntrinsicReward(
+            intrinsic_reward,
+            intrinsic_weight=weight,
+            extrinsic_weight=extrinsic_weight,
+            batched=code.batched,
+        ),
+    ]
+    return Compose(*transforms)
+
+
+class _SuccessReader(BaseInfoDictReader):
+    """Reads ``info["success"]`` (set every step by the task's wrapper) as float32 ``[1]``."""
+
+    def __init__(self, key: str = "success"):
+        self.key = key
+        self._spec = Composite({key: Unbounded((1,), dtype=torch.float32)}, shape=())
+
+    def __call__(self, info_dict: dict[str, Any], tensordict):
+        value = float(bool(info_dict.get(self.key, False)))
+        tensordict.set(self.key, torch.tensor([value], dtype=torch.float32))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._spec
+
+
+def _make_base(task: Task, device: str) -> EnvBase:
+    # Module-level so that ParallelEnv can pickle it into spawned workers: the workers
+    # only build the raw env; the candidate's functions stay in this process.
+    from torchrl.envs import GymWrapper
+
+    from lesr_torchrl.tasks import make_gym_env
+
+    base = GymWrapper(make_gym_env(task), device=device)
+    if task.success is not None:
+        base.set_info_dict_reader(_SuccessReader())
+    return base
+
+
+def make_env(
+    task: Task | str,
+    code: CheckedCode | None = None,
+    *,
+    mode: str = "lesr",
+    intrinsic_weight: float | None = None,
+    seed: int | None = None,
+    num_envs: int = 1,
+    parallel: bool = False,
+    device: str = "cpu",
+) -> TransformedEnv:
+    """A TorchRL env of the task with the LESR chain.
+
+    One env is ``TransformedEnv(GymWrapper(make_gym_env(task)), lesr_transforms(...))``.
+    With ``num_envs > 1`` the raw envs run in a ``SerialEnv``, or a ``ParallelEnv``
+    when ``parallel`` (it spawns processes: guard your script with ``if __name__ ==
+    "__main__":``), and the chain sits on top of it: the candidate's functions run in
+    this process on the whole ``[num_envs, d]`` batch, in one call when the checker
+    found them batch-safe (``code.batched``). Nothing of the candidate is pickled into
+    the workers; they only build the raw env. Robotics tasks also write ``"success"``
+    (float32 ``[1]``, from the task's success wrapper).
+
+    Args:
+        task: a task or its registry id.
+        code: the validated pair (``None`` for the baseline).
+        mode: one of :data:`MODES`.
+        intrinsic_weight: ``w``; defaults to the task's.
+        seed: seeds the env(s) with ``env.set_seed(seed)`` (torchrl gives sub-env 0
+            ``seed`` and each next sub-env the seed its predecessor's ``set_seed`` returns).
+        num_envs: number of sub-envs.
+        parallel: ``ParallelEnv`` instead of ``SerialEnv`` when ``num_envs > 1``.
+        device: the torch device of the env's tensors.
+
+    Examples:
+        >>> env = make_env("Swimmer-v5", mode="baseline", seed=0)
+        >>> td = env.rollout(3)
+        >>> td["next", "extrinsic_reward"].shape, td["next", "intrinsic_reward"].sum().item()
+        (torch.Size([3, 1]), 0.0)
+    """
+    if isinstance(task, str):
+        from lesr_torchrl.tasks import get_task
+
+        task = get_task(task)
+    _check_mode(mode)
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    chain = lesr_transforms(task, code, mode=mode, intrinsic_weight=intrinsic_weight)
+    if num_envs == 1:
+        base = _make_base(task, device)
+    else:
+        batched_cls = ParallelEnv if parallel else SerialEnv
+        base = batched_cls(num_envs, functools.partial(_make_base, task, device), device=device)
+    env = TransformedEnv(base, chain)
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def nonfinite_counts(env: EnvBase | Transform) -> dict[str, int]:
+    """Non-finite feature / intrinsic values replaced by 0, summed over the env's chains.
+
+    Walks a ``TransformedEnv`` (and its ``Compose``) and the sub-envs of a
+    ``SerialEnv``. Envs from :func:`make_env` keep their chain in this process (on top
+    of a ``ParallelEnv`` too), so the counts cover every sub-env. A chain you placed
+    inside ``ParallelEnv`` workers yourself is not reached.
+
+    Args:
+        env: an env from :func:`make_env`, or a transform / ``Compose``.
+
+    Examples:
+        >>> nonfinite_counts(make_env("Swimmer-v5", mode="baseline"))
+        {}
+    """
+    total: dict[str, int] = {}
+
+    def add(counts: dict[str, int]) -> None:
+        for key, value in counts.items():
+            total[key] = total.get(key, 0) + value
+
+    def walk(obj: Any) -> None:
+        if isinstance(obj, Compose):
+            for t in obj:
+                walk(t)
+        elif isinstance(obj, Transform):
+            if hasattr(obj, "nonfinite_counts"):
+                add(obj.nonfinite_counts())
+        elif isinstance(obj, TransformedEnv):
+            walk(obj.transform)
+            walk(obj.base_env)
+        elif isinstance(obj, SerialEnv):
+            for sub in getattr(obj, "_envs", []) or []:
+                walk(sub)
+
+    walk(env)
+    return total
