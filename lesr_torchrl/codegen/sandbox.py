@@ -22,6 +22,16 @@ against a namespace built here. What it can reach:
   and system routes (``load``, ``save``, ``savetxt``, ``loadtxt``, ``fromfile``,
   ``memmap``, ``genfromtxt``, ``lib``, ``ctypeslib``, ``f2py``, ``testing``,
   ``random``, ``set_printoptions``, ``seterr`` ...) are simply not in the list.
+  The proxies answer every native attribute read too (``from numpy import _items``
+  and numpy's own probing see only the allowed names), and cannot be modified.
+  ``np.ndarray`` is a stand-in that keeps ``isinstance`` and type hints but cannot
+  be called (the constructor builds arrays over raw memory or another buffer with
+  chosen strides), and ``np.empty``/``np.empty_like`` give zeros (no stale heap
+  contents). ``import`` statements get the proxies and nothing else:
+  ``import numpy.lib``, ``from numpy.lib.npyio import savetxt`` and every other
+  module are refused; numpy's C code, which imports its private modules through the
+  calling frame's ``__import__``, still gets them imported but receives an empty
+  proxy back.
 * **attributes**: an allowlist per type (:data:`ATTRIBUTE_ALLOWED`): numeric and
   shape methods of ``ndarray`` and numpy scalars (no ``tofile``, ``dump``,
   ``dumps``, ``ctypes``, ``data``, ``base``, ``view``), the usual methods of
@@ -29,21 +39,38 @@ against a namespace built here. What it can reach:
   which traverse attributes), ``dtype``/``finfo``/``iinfo`` facts, ufunc
   ``reduce``/``accumulate``/``outer``, exception ``args``. Functions, generators,
   frames, tracebacks, types and every other object expose no attribute at all, and
-  a name starting with ``_`` is refused at compile time.
+  a name starting with ``_`` is refused at compile time. Writes are item writes into
+  a ``list``, ``dict`` or ``ndarray`` only: no attribute can be set or deleted.
 
-Classes, ``global``/``nonlocal``, ``async`` and every import other than numpy and
-math are refused by :func:`~lesr_torchrl.codegen.static_check` before this module
-compiles anything.
+The compile policy (:class:`_Policy`, RestrictedPython's plus a few rules) is a
+boundary of its own, not only a second opinion behind
+:func:`~lesr_torchrl.codegen.static_check`, because :func:`exec_module` and
+:func:`load_pair` run code in the calling process with no limit. It refuses: any
+module-level statement other than imports, function definitions, constants and
+docstrings; module-level values that call or name a function the module defines,
+contain a lambda call, comprehension or walrus, call a builtin other than the
+converters in ``_LOAD_TIME_BUILTINS``, or build huge integers or sequences
+(``10 ** 10 ** 10``, ``[0] * 10 ** 9``), so loading runs no generated code and no
+loop; ``global``; ``return``/``break``/``continue`` in ``finally``; classes,
+``async``, ``match``, ``except*``, dunder names. A bare ``except:`` is compiled as
+``except Exception:``, so generated code never swallows KeyboardInterrupt,
+SystemExit or a timer. The module body and every call through :func:`load_pair`
+run in a copy of the caller's :mod:`contextvars` context, so numpy settings the code
+changes (``np.errstate`` held open in a suspended generator) never reach the
+caller.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
+import contextvars
 import math
 import operator
+import sys
 import typing
 from collections.abc import Callable
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -56,6 +83,7 @@ from lesr_torchrl.codegen.types import CheckedCode, CodeRejected
 
 __all__ = [
     "ATTRIBUTE_ALLOWED",
+    "AVAILABLE_NAMES",
     "GENERATED_FILENAME",
     "NUMPY_ALLOWED",
     "allowed_names",
@@ -223,30 +251,88 @@ _BUILTIN_FUNCS = (
     tuple,
     zip,
 )
+_BUILTIN_NAMES = frozenset(f.__name__ for f in _BUILTIN_FUNCS)
 
 
 class _Proxy:
-    """A module stand-in that hands out only allowlisted names (through the guard)."""
+    """A module stand-in that hands out only allowlisted names, by every route.
+
+    ``from numpy import x`` and numpy's own C code read attributes natively (not
+    through the guard), so the proxy answers ``__getattribute__`` itself: its slots
+    (the label and the read-only mapping of names) are reachable only through
+    ``object.__getattribute__``, which generated code cannot spell.
+    """
 
     __slots__ = ("_label", "_items")
 
     def __init__(self, label: str, items: dict[str, Any]):
-        self._label = label
-        self._items = items
+        object.__setattr__(self, "_label", label)
+        object.__setattr__(self, "_items", MappingProxyType(dict(items)))
 
-    def __getattr__(self, name: str) -> Any:
-        # Reached by ``from numpy import x`` (native getattr); never for _slots.
+    def __getattribute__(self, name: str) -> Any:
         items = object.__getattribute__(self, "_items")
         if name in items:
             return items[name]
+        if name == "__class__":
+            return _Proxy  # for the host's isinstance/ABC checks; code cannot spell it
         label = object.__getattribute__(self, "_label")
         raise AttributeError(f"`{label}.{name}` is not available to generated code")
 
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("a restricted module cannot be modified")
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError("a restricted module cannot be modified")
+
     def __repr__(self) -> str:
-        return f"<restricted module {self._label}>"
+        return f"<restricted module {object.__getattribute__(self, '_label')}>"
 
 
-def _make_proxy(label: str, module: Any, names: frozenset[str], **subs: _Proxy) -> _Proxy:
+def _proxy_parts(proxy: _Proxy) -> tuple[str, MappingProxyType]:
+    return object.__getattribute__(proxy, "_label"), object.__getattribute__(proxy, "_items")
+
+
+class _NdarrayMeta(type):
+    """``np.ndarray`` for generated code: ``isinstance`` and type hints work, calls do not.
+
+    The real constructor builds an array over uninitialised memory or over another
+    object's buffer with chosen offset and strides (what ``np.lib.stride_tricks``
+    does, which is refused too); arrays come from ``np.zeros``/``np.array`` instead.
+    """
+
+    def __instancecheck__(cls, obj: Any) -> bool:
+        return isinstance(obj, np.ndarray)
+
+    def __subclasscheck__(cls, sub: Any) -> bool:
+        return isinstance(sub, type) and issubclass(sub, np.ndarray)
+
+    def __call__(cls, *args: Any, **kwargs: Any) -> Any:
+        raise TypeError(
+            "`np.ndarray(...)` is not available to generated code (it builds arrays over "
+            "raw memory); use np.zeros(shape) or np.array(values)"
+        )
+
+    def __repr__(cls) -> str:
+        return "<class 'numpy.ndarray' (restricted)>"
+
+
+class _Ndarray(metaclass=_NdarrayMeta):
+    __slots__ = ()
+
+    def __class_getitem__(cls, item: Any) -> Any:
+        return cls  # ``np.ndarray[Any, np.dtype]`` in a type hint
+
+
+# Names whose numpy object is swapped for a safer one with the same signature:
+# ``np.empty`` hands out uninitialised memory (stale heap contents of this process).
+_NUMPY_SUBSTITUTES: dict[str, Any] = {
+    "ndarray": _Ndarray,
+    "empty": np.zeros,
+    "empty_like": np.zeros_like,
+}
+
+
+def _make_proxy(label: str, module: Any, names: frozenset[str], **subs: Any) -> _Proxy:
     items = {n: getattr(module, n) for n in names if hasattr(module, n) and n not in subs}
     items.update(subs)
     return _Proxy(label, items)
@@ -254,7 +340,9 @@ def _make_proxy(label: str, module: Any, names: frozenset[str], **subs: _Proxy) 
 
 _LINALG = _make_proxy("numpy.linalg", np.linalg, _LINALG_ALLOWED)
 _FFT = _make_proxy("numpy.fft", np.fft, _FFT_ALLOWED)
-NUMPY_PROXY = _make_proxy("numpy", np, NUMPY_ALLOWED, linalg=_LINALG, fft=_FFT)
+NUMPY_PROXY = _make_proxy(
+    "numpy", np, NUMPY_ALLOWED, linalg=_LINALG, fft=_FFT, **_NUMPY_SUBSTITUTES
+)
 MATH_PROXY = _make_proxy("math", math, _MATH_ALLOWED)
 _TYPING_ALLOWED = frozenset("Any Dict List Optional Sequence Tuple Union Iterable Callable".split())
 TYPING_PROXY = _make_proxy("typing", typing, _TYPING_ALLOWED)
@@ -322,12 +410,12 @@ def _guarded_getattr(obj: Any, name: str) -> Any:
     if not isinstance(name, str) or name.startswith("_"):
         raise AttributeError(f"attribute {name!r} is not available to generated code")
     if type(obj) is _Proxy:
-        items = obj._items
+        label, items = _proxy_parts(obj)
         if name in items:
             return items[name]
         raise AttributeError(
-            f"`{obj._label}.{name}` is not available to generated code (only pure "
-            f"numerical functions of {obj._label} are; no file, process or random routes)"
+            f"`{label}.{name}` is not available to generated code (only pure "
+            f"numerical functions of {label} are; no file, process or random routes)"
         )
     if name in _allowed_attrs(obj):
         return getattr(obj, name)
@@ -340,10 +428,39 @@ def _guarded_getitem(obj: Any, key: Any) -> Any:
     return obj[key]
 
 
+class _ItemWriter:
+    """What ``_write_`` hands out: item writes into a local list, dict or array only.
+
+    RestrictedPython routes both ``x[k] = v`` and ``x.attr = v`` through ``_write_``;
+    this wrapper has no attribute to set, so only the item write goes through
+    (``a.shape = ...``, ``a.strides = ...``, ``f.prev = s`` fail here too).
+    """
+
+    __slots__ = ("_obj",)
+
+    def __init__(self, obj: Any):
+        object.__setattr__(self, "_obj", obj)
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        object.__getattribute__(self, "_obj")[key] = value
+
+    def __delitem__(self, key: Any) -> None:
+        del object.__getattribute__(self, "_obj")[key]
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(
+            f"generated code may not set attributes (`.{name} = ...`): attributes keep "
+            "state and reach object internals"
+        )
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"generated code may not delete attributes (`.{name}`)")
+
+
 def _guarded_write(obj: Any) -> Any:
     # Item writes into local containers are ordinary numerics; anything else is not.
     if type(obj) in (list, dict, np.ndarray):
-        return obj
+        return _ItemWriter(obj)
     raise TypeError(f"generated code may not modify a {type(obj).__name__} object")
 
 
@@ -383,22 +500,39 @@ def _guarded_import(
     name: str,
     globals: Any = None,
     locals: Any = None,
-    fromlist: Any = (),
+    fromlist: Any = None,
     level: int = 0,
 ) -> Any:
+    if isinstance(fromlist, list):
+        # Not an import statement (those pass a tuple or None): numpy's C code
+        # importing its own modules lazily through the calling frame's builtins
+        # (``ndarray.mean`` -> ``numpy._core._methods``). CPython's PyImport_Import
+        # reads the module from ``sys.modules`` and drops what this returns, so the
+        # import happens for real but nothing real is handed back.
+        if name.split(".")[0] != "numpy" and name not in sys.modules:
+            raise ImportError(
+                f"`import {name}` is not allowed: only numpy and math may be imported"
+            )
+        builtins.__import__(name, None, None, (), 0)
+        return _Proxy(name, {})
     if level != 0:
         raise ImportError("relative imports are not available to generated code")
-    if name in _SUBMODULES:
+    if name in _SUBMODULES or name in _MODULES:
         # ``import numpy.linalg`` binds ``numpy``; ``from numpy.linalg import x`` reads x.
-        return _SUBMODULES[name] if fromlist else NUMPY_PROXY
-    if name in _MODULES:
-        return _MODULES[name]
-    if name.startswith("numpy."):
-        # numpy's C code imports its own private modules lazily through the current
-        # frame's ``__import__`` (``ndarray.mean`` -> ``numpy._core._methods``).
-        # Generated code cannot spell such an import: the static check refuses it.
-        return builtins.__import__(name, globals, locals, fromlist, level)
-    raise ImportError(f"`import {name}` is not allowed: only numpy and math may be imported")
+        module = _SUBMODULES[name] if name in _SUBMODULES and fromlist else None
+        module = module or _MODULES.get(name) or NUMPY_PROXY
+        label, items = _proxy_parts(module)
+        for item in fromlist or ():
+            if item not in items:
+                # Refused here, with a reason: Python's own fallback would report an
+                # unknown module instead (the proxy has no ``__name__``, on purpose:
+                # with one, ``from numpy import lib`` would read ``sys.modules``).
+                raise ImportError(f"`{label}.{item}` is not available to generated code")
+        return module
+    raise ImportError(
+        f"`import {name}` is not allowed: only numpy and math may be imported "
+        "(numpy.linalg and numpy.fft included)"
+    )
 
 
 def _builtins() -> dict[str, Any]:
@@ -408,12 +542,287 @@ def _builtins() -> dict[str, Any]:
     return b
 
 
-class _Policy(RestrictingNodeTransformer):
-    """RestrictedPython's policy, allowing ``_helper`` names (not dunders, not guards).
+# Every name generated code finds without defining it (``print`` is compiled into
+# RestrictedPython's collector); the static check refuses any other free name.
+AVAILABLE_NAMES = frozenset(
+    [*(n for n in _builtins() if not n.startswith("_")), "np", "numpy", "math", "print"]
+)
 
-    LLM code sometimes names helpers ``_norm``; the guard names all end in ``_`` and
-    dunders start with ``__``, so those stay refused.
+
+_MODULE_STATEMENTS = (
+    ast.Import,
+    ast.ImportFrom,
+    ast.FunctionDef,
+    ast.Assign,
+    ast.AnnAssign,
+    ast.AugAssign,
+    ast.Pass,
+)
+# Builtins a module-level value may call: converters whose cost is the size of what
+# they are given. ``sum``, ``min``, ``sorted``, ``map``, ``pow`` ... iterate or compute
+# without bound in C, where no time limit of this process can stop them.
+_LOAD_TIME_BUILTINS = frozenset(
+    "float int bool complex str tuple list dict set frozenset slice range abs round len".split()
+)
+# ``math`` functions whose integer results grow without bound (``factorial(10**8)``).
+_MATH_INTEGER_FUNCTIONS = frozenset("factorial comb perm prod lcm gcd isqrt".split())
+_MAX_LOAD_TIME_EXPONENT = 64  # ``x ** 2``, ``1 << 8``; not ``10 ** 10 ** 10``
+_MAX_LOAD_TIME_REPEAT = 4096  # ``[0.0] * 8``; not ``[0] * 10 ** 9``
+_LOAD_TIME_WHY = (
+    "module-level code runs when the module is loaded, in the training process, with "
+    "no time or memory limit; module-level values must be plain constants"
+)
+
+
+def _load_time_problem(module: ast.Module) -> tuple[ast.AST, str] | None:
+    """The first module-level construct that would run more than constant code on load.
+
+    The module body may only import, define functions and bind constants; the
+    expressions it evaluates (values, assignment targets, decorators, default values
+    and annotations of the functions) may not call or name a function the module
+    defines, loop (comprehensions), or build huge integers or sequences. The static
+    check refuses the same with its own words first; this keeps the loader a
+    boundary of its own (``exec_module`` is called directly too).
     """
+    functions: set[str] = set()
+    names = _BigNames(module)
+    for stmt in module.body:
+        if isinstance(stmt, ast.FunctionDef):
+            functions.add(stmt.name)
+        elif isinstance(stmt, ast.Assign) and isinstance(stmt.value, ast.Lambda):
+            functions.update(t.id for t in stmt.targets if isinstance(t, ast.Name))
+    for stmt in module.body:
+        if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+            continue  # a docstring
+        if not isinstance(stmt, _MODULE_STATEMENTS):
+            kind = type(stmt).__name__.lower()
+            return stmt, (
+                f"a module-level `{kind}` statement is not allowed: the module may only "
+                "import numpy/math and define constants and functions"
+            )
+        for expr in _load_time_expressions(stmt):
+            problem = _load_time_expression_problem(expr, functions, names)
+            if problem is not None:
+                return problem
+        _note_big_names(stmt, names)
+    return None
+
+
+class _BigNames:
+    """What the load-time rules track by name, in statement order: names bound to a
+    power (``A = 2 ** 64``) or to a sequence (``L = [0]``), so that ``A ** 64`` and
+    ``L * 10 ** 9`` are refused like the literal spellings; and the names of ``math``
+    and of its unbounded integer functions, however imported."""
+
+    def __init__(self, module: ast.Module) -> None:
+        self.powered: set[str] = set()
+        self.sequences: set[str] = set()
+        self.math_modules = {"math"}
+        self.math_integer: set[str] = set()
+        for stmt in module.body:
+            if isinstance(stmt, ast.Import):
+                self.math_modules |= {a.asname or a.name for a in stmt.names if a.name == "math"}
+            elif isinstance(stmt, ast.ImportFrom) and stmt.module == "math":
+                self.math_integer |= {
+                    a.asname or a.name for a in stmt.names if a.name in _MATH_INTEGER_FUNCTIONS
+                }
+
+    def is_powered(self, node: ast.AST) -> bool:
+        return any(
+            (isinstance(n, ast.BinOp) and isinstance(n.op, (ast.Pow, ast.LShift)))
+            or (isinstance(n, ast.Name) and n.id in self.powered)
+            for n in ast.walk(node)
+        )
+
+    def is_sequence(self, node: ast.AST) -> bool:
+        if isinstance(node, (ast.List, ast.Tuple, ast.JoinedStr)):
+            return True
+        if isinstance(node, ast.Constant):
+            return isinstance(node.value, (str, bytes))
+        if isinstance(node, ast.Name):
+            return node.id in self.sequences
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            return node.func.id in ("list", "tuple", "str")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Mult)):
+            return self.is_sequence(node.left) or self.is_sequence(node.right)
+        if isinstance(node, ast.Subscript):
+            return self.is_sequence(node.value)
+        return False
+
+
+def _note_big_names(stmt: ast.stmt, names: _BigNames) -> None:
+    if not isinstance(stmt, (ast.Assign, ast.AnnAssign, ast.AugAssign)) or stmt.value is None:
+        return
+    targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
+    bound = {n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)}
+    if isinstance(stmt, ast.AugAssign):
+        if isinstance(stmt.op, (ast.Pow, ast.LShift)):
+            names.powered |= bound
+        value: ast.AST = ast.BinOp(left=stmt.target, op=stmt.op, right=stmt.value)
+    else:
+        value = stmt.value
+    if names.is_powered(value):
+        names.powered |= bound
+    if names.is_sequence(value):
+        names.sequences |= bound
+
+
+def _load_time_expressions(stmt: ast.stmt) -> list[ast.AST]:
+    if isinstance(stmt, ast.Assign):
+        if isinstance(stmt.value, ast.Lambda):
+            args = stmt.value.args
+            return [*stmt.targets, *args.defaults, *(d for d in args.kw_defaults if d)]
+        return [*stmt.targets, stmt.value]
+    if isinstance(stmt, (ast.AnnAssign, ast.AugAssign)):
+        parts = [stmt.target, stmt.value]
+        if isinstance(stmt, ast.AnnAssign):
+            parts.append(stmt.annotation)
+        return [p for p in parts if p is not None]
+    if isinstance(stmt, ast.FunctionDef):
+        args = stmt.args
+        every = [*args.posonlyargs, *args.args, *args.kwonlyargs, args.vararg, args.kwarg]
+        return [
+            *stmt.decorator_list,
+            *args.defaults,
+            *(d for d in args.kw_defaults if d is not None),
+            *(a.annotation for a in every if a is not None and a.annotation is not None),
+            *([stmt.returns] if stmt.returns is not None else []),
+        ]
+    return []
+
+
+def _load_time_expression_problem(
+    expr: ast.AST, functions: set[str], names: _BigNames
+) -> tuple[ast.AST, str] | None:
+    bases: set[int] = set()  # ast.walk is breadth-first: a parent comes before its value
+    for node in ast.walk(expr):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load) and node.id in functions:
+            return node, (
+                f"module-level code may not call or use the function `{node.id}`: {_LOAD_TIME_WHY}"
+            )
+        if isinstance(
+            node,
+            (
+                ast.Lambda,
+                ast.ListComp,
+                ast.SetComp,
+                ast.DictComp,
+                ast.GeneratorExp,
+                ast.NamedExpr,
+                ast.Yield,
+                ast.YieldFrom,
+                ast.Await,
+            ),
+        ):
+            what = "a lambda" if isinstance(node, ast.Lambda) else "a loop or comprehension"
+            if isinstance(node, (ast.NamedExpr, ast.Yield, ast.YieldFrom, ast.Await)):
+                what = f"`{type(node).__name__}`"
+            return node, f"{what} in a module-level value is not allowed: {_LOAD_TIME_WHY}"
+        if isinstance(node, ast.Attribute):
+            bases.add(id(node.value))
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+            # Named, not only called: ``S = sum`` then ``S(range(10 ** 15))``.
+            unbounded = (
+                node.id in _BUILTIN_NAMES and node.id not in _LOAD_TIME_BUILTINS
+            ) or node.id in names.math_integer
+            if node.id in names.math_modules and id(node) not in bases:
+                unbounded = True  # ``M = math`` then ``M.factorial(...)``
+            if unbounded:
+                return node, f"`{node.id}` in a module-level value is not allowed: {_LOAD_TIME_WHY}"
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in names.math_modules
+            and node.attr in _MATH_INTEGER_FUNCTIONS
+        ):
+            return node, (
+                f"`{node.value.id}.{node.attr}` in a module-level value is not allowed: "
+                f"{_LOAD_TIME_WHY}"
+            )
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Pow, ast.LShift)):
+            if not _small_literal(node.right, _MAX_LOAD_TIME_EXPONENT) or names.is_powered(
+                node.left
+            ):
+                return node, (
+                    f"a module-level power or shift needs a literal exponent of at most "
+                    f"{_MAX_LOAD_TIME_EXPONENT} and a base without powers: {_LOAD_TIME_WHY}"
+                )
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Mult):
+            for seq, count in ((node.left, node.right), (node.right, node.left)):
+                if names.is_sequence(seq) and not _small_literal(count, _MAX_LOAD_TIME_REPEAT):
+                    return node, (
+                        "a module-level sequence repetition needs a literal count of at "
+                        f"most {_MAX_LOAD_TIME_REPEAT}: {_LOAD_TIME_WHY}"
+                    )
+    return None
+
+
+def _small_literal(node: ast.AST, bound: int) -> bool:
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        node = node.operand
+    return (
+        isinstance(node, ast.Constant)
+        and isinstance(node.value, (int, float))
+        and abs(node.value) <= bound
+    )
+
+
+def _finally_exit(stmts: list[ast.stmt]) -> ast.AST | None:
+    # ``return``/``break``/``continue`` in ``finally`` swallow whatever was raised,
+    # KeyboardInterrupt and the checker's timers included (PEP 765).
+    stack: list[tuple[ast.AST, bool]] = [(s, False) for s in stmts]
+    while stack:
+        node, in_loop = stack.pop()
+        if isinstance(node, ast.Return) or (
+            isinstance(node, (ast.Break, ast.Continue)) and not in_loop
+        ):
+            return node
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.ClassDef)):
+            continue
+        loop = in_loop or isinstance(node, (ast.For, ast.While, ast.AsyncFor))
+        stack.extend((child, loop) for child in ast.iter_child_nodes(node))
+    return None
+
+
+class _Policy(RestrictingNodeTransformer):
+    """RestrictedPython's policy, narrowed for generated numerical code.
+
+    On top of RestrictedPython's rules: the module body may only import, define
+    functions and bind constants (:func:`_load_time_problem`); ``global`` is refused
+    (it keeps state between calls); a bare ``except:`` means ``except Exception:``
+    (so generated code never swallows KeyboardInterrupt, SystemExit or a timer);
+    ``finally`` may not ``return``/``break``/``continue`` (that swallows them too).
+    ``_helper`` names are allowed (LLM code sometimes names helpers ``_norm``); the
+    guard names all end in ``_`` and dunders start with ``__``, so those stay refused.
+    """
+
+    def visit_Module(self, node: ast.Module) -> Any:  # noqa: N802 - ast visitor name
+        problem = _load_time_problem(node)
+        if problem is not None:
+            self.error(*problem)
+        return super().visit_Module(node)
+
+    def visit_Global(self, node: ast.Global) -> Any:  # noqa: N802 - ast visitor name
+        self.error(
+            node,
+            f"`global {', '.join(node.names)}` is not allowed: functions may not keep "
+            "state between calls",
+        )
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> Any:  # noqa: N802
+        if node.type is None:
+            node.type = ast.copy_location(ast.Name("Exception", ast.Load()), node)
+        return super().visit_ExceptHandler(node)
+
+    def visit_Try(self, node: ast.Try) -> Any:  # noqa: N802 - ast visitor name
+        bad = _finally_exit(node.finalbody)
+        if bad is not None:
+            self.error(
+                bad,
+                f"`{type(bad).__name__.lower()}` inside `finally` is not allowed: it "
+                "discards any exception raised in the `try`",
+            )
+        return super().visit_Try(node)
 
     def visit_AnnAssign(self, node: ast.AnnAssign) -> Any:  # noqa: N802 - ast visitor name
         # ``x: float = 1.0`` is common in LLM code; the annotation carries no meaning
@@ -520,7 +929,9 @@ def exec_module(code: str) -> dict[str, Any]:
     """
     compiled = compile_module(code)
     namespace = _namespace()
-    exec(compiled, namespace)  # noqa: S102 - restricted code object, guarded namespace
+    # A copied context: numpy settings the code changes (``np.errstate`` left open in
+    # a suspended generator) stay in it instead of leaking into this process.
+    contextvars.copy_context().run(exec, compiled, namespace)
     return namespace
 
 
@@ -596,12 +1007,19 @@ def load_pair(
 ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], Any]]:
     """Load ``(revise_state, intrinsic_reward)`` from checked code, restricted.
 
-    Runs in the current process: call it only on code that passed
-    :func:`~lesr_torchrl.codegen.check_code`. The returned callables wrap the
-    generated functions and normalise their outputs, so callers have one way to use
-    them: ``revise_state(s)`` gives a float64 array (``[D]`` for ``s`` of shape
-    ``[d]``, ``[n, D]`` for ``[n, d]``), ``intrinsic_reward(u)`` a float for one
-    state and a float64 ``[n]`` array for a batch. For a batch, the generated
+    Runs in the current process, without time or memory limits: call it on code that
+    passed :func:`~lesr_torchrl.codegen.check_code`, which ran the same module body
+    and functions in a limited child process. Whatever it is given, it runs
+    :func:`~lesr_torchrl.codegen.static_check` first and loads restricted, so no
+    code can reach files, processes or interpreter internals, and loading runs no
+    generated function and no loop (the module body may only bind constants); what
+    it cannot bound is a call that is slow or huge on a state the check never saw.
+
+    The returned callables wrap the generated functions and normalise their outputs,
+    so callers have one way to use them: ``revise_state(s)`` gives a float64 array
+    (``[D]`` for ``s`` of shape ``[d]``, ``[n, D]`` for ``[n, d]``),
+    ``intrinsic_reward(u)`` a float for one state and a float64 ``[n]`` array for a
+    batch. For a batch, the generated
     function is called once when the pair is ``batched`` and once per row otherwise.
 
     Args:
@@ -630,8 +1048,16 @@ def load_pair(
     batched = bool(batched)
     static_check(text)
     namespace = exec_module(text)
-    raw_f = namespace["revise_state"]
-    raw_g = namespace["intrinsic_reward"]
+    gen_f = namespace["revise_state"]
+    gen_g = namespace["intrinsic_reward"]
+
+    # Each call runs in a copy of the caller's context, so numpy settings changed
+    # inside it (``np.errstate`` held open by a suspended generator) end with the call.
+    def raw_f(x: np.ndarray) -> Any:
+        return contextvars.copy_context().run(gen_f, x)
+
+    def raw_g(x: np.ndarray) -> Any:
+        return contextvars.copy_context().run(gen_g, x)
 
     def revise_state(s: np.ndarray) -> np.ndarray:
         s = np.asarray(s, dtype=np.float64)

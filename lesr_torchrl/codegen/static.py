@@ -10,11 +10,19 @@ the reason goes back to the LLM verbatim. What is refused:
 * the names ``__import__ eval exec compile open input globals locals vars getattr
   setattr delattr hasattr type object super dir help breakpoint memoryview id exit
   quit SystemExit KeyboardInterrupt BaseException GeneratorExit os sys ...``
-  (unless the code binds the name itself) and every name starting with ``__``;
+  (unless the code binds the name itself) with their own reasons, every name
+  starting with ``__``, and any other name the code neither defines nor finds in the
+  loader's namespace (``bytearray``, ``bytes``, ``hash``: the allowlist is
+  :data:`~lesr_torchrl.codegen.sandbox.AVAILABLE_NAMES`);
 * attribute names starting with ``_`` (``().__class__.__subclasses__()`` and its
   relatives), ``format``/``format_map`` (``"{0.__class__}".format(x)``), frame,
   generator and traceback attributes, numpy names outside the allowlist
-  (``np.save``, ``np.load``, ``np.lib``, ``np.random`` ...);
+  (``np.save``, ``np.load``, ``np.lib``, ``np.random`` ...), calls of
+  ``np.ndarray(...)`` (raw memory; ``isinstance(x, np.ndarray)`` is fine);
+* a module used as a value (``xp = np``, ``[np][0]``, ``f(np.linalg)``): a module
+  may only appear as ``np.name``, so every route to its attributes is checked here.
+  Attributes of other objects (``s.tofile``) are left to the restricted loader,
+  which knows the object's type;
 * ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
   function writing into or calling a mutating method on a module-level variable,
   mutable default arguments: all of them keep state between calls;
@@ -23,7 +31,10 @@ the reason goes back to the LLM verbatim. What is refused:
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
   called with exactly one argument.
 
-Finally RestrictedPython compiles the module with its own policy as a second layer.
+Finally RestrictedPython compiles the module with the loader's policy
+(:func:`~lesr_torchrl.codegen.sandbox.compile_module`), which adds what only the
+compiler checks: module-level values that would run generated code or loops when
+the module loads, ``return`` in ``finally``.
 """
 
 from __future__ import annotations
@@ -161,6 +172,10 @@ class _Checker:
         self.module_names = self._module_bindings(tree)
         self.bound = self._all_bindings(tree)
         self.numpy_aliases, self.math_aliases = self._aliases(tree)
+        self.modules = self._module_aliases(tree)
+        # Names and attributes that are the object of an attribute read (`np` in
+        # `np.sqrt`): a module may appear only there.
+        self.attribute_bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
         self._top_level(tree)
         for node in ast.walk(tree):
             self._node(node)
@@ -196,6 +211,8 @@ class _Checker:
                 names.add(n.arg)
             elif isinstance(n, ast.alias):
                 names.add((n.asname or n.name).split(".")[0])
+            elif isinstance(n, ast.ExceptHandler) and n.name:
+                names.add(n.name)
         return names
 
     @staticmethod
@@ -210,6 +227,35 @@ class _Checker:
                     elif a.name == "math":
                         math_names.add(a.asname or "math")
         return numpy_names, math_names
+
+    def _module_aliases(self, tree: ast.Module) -> dict[str, str]:
+        """Every name bound to a module (or numpy submodule), mapped to the module."""
+        modules = {n: "numpy" for n in self.numpy_aliases}
+        modules.update({n: "math" for n in self.math_aliases})
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Import):
+                for a in n.names:
+                    if a.asname and a.name in _ALLOWED_MODULES:
+                        modules[a.asname] = a.name
+                    elif a.name == "typing":
+                        modules["typing"] = "typing"
+            elif isinstance(n, ast.ImportFrom) and n.module == "numpy" and not n.level:
+                for a in n.names:
+                    if a.name in ("linalg", "fft"):
+                        modules[a.asname or a.name] = f"numpy.{a.name}"
+        return modules
+
+    def _module_of(self, node: ast.AST) -> str | None:
+        """The module ``node`` names (``np`` -> numpy, ``np.linalg`` -> numpy.linalg)."""
+        if isinstance(node, ast.Name):
+            return self.modules.get(node.id)
+        if (
+            isinstance(node, ast.Attribute)
+            and node.attr in ("linalg", "fft")
+            and self._module_of(node.value) == "numpy"
+        ):
+            return f"numpy.{node.attr}"
+        return None
 
     # -- structure --------------------------------------------------------------
 
@@ -244,6 +290,17 @@ class _Checker:
             self._name(node)
         elif isinstance(node, ast.Attribute):
             self._attribute(node)
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "ndarray"
+            and self._module_of(node.func.value) == "numpy"
+        ):
+            raise self.reject(
+                node,
+                "`np.ndarray(...)` is not available: it builds arrays over raw memory; "
+                "use np.zeros(shape) or np.array(values) (isinstance(x, np.ndarray) is fine)",
+            )
         elif isinstance(node, (ast.Global, ast.Nonlocal)):
             word = "global" if isinstance(node, ast.Global) else "nonlocal"
             raise self.reject(
@@ -293,6 +350,24 @@ class _Checker:
         why = _FORBIDDEN_NAMES.get(name)
         if why and name not in self.bound and isinstance(node.ctx, ast.Load):
             raise self.reject(node, f"`{name}` is not available: {why}")
+        if (
+            isinstance(node.ctx, ast.Load)
+            and name in self.modules
+            and id(node) not in self.attribute_bases
+        ):
+            self._module_as_value(node, name)
+        if isinstance(node.ctx, ast.Load) and name not in self.bound:
+            from lesr_torchrl.codegen.sandbox import AVAILABLE_NAMES
+
+            if name not in AVAILABLE_NAMES:
+                # An allowlist: the loader's namespace holds exactly these names, so
+                # anything else (`bytearray`, `memoryview`, `help`, a typo) fails there.
+                raise self.reject(
+                    node,
+                    f"`{name}` is not available to generated code: it is not defined in "
+                    "the code and is not one of the allowed names (numpy as np, math, "
+                    "and plain builtins such as len, range, min, max, abs, float)",
+                )
 
     def _attribute(self, node: ast.Attribute) -> None:
         attr = node.attr
@@ -316,29 +391,28 @@ class _Checker:
                 f"assigning or deleting an attribute (`.{attr}`) is not allowed: "
                 f"attributes stored on functions or objects keep state. {_STATE_HINT}",
             )
-        base = node.value
-        if isinstance(base, ast.Name) and base.id not in self.module_names:
-            self._module_attribute(node, base.id, attr)
-        elif (
-            isinstance(base, ast.Attribute)
-            and isinstance(base.value, ast.Name)
-            and base.value.id in self.numpy_aliases
-            and base.attr in ("linalg", "fft")
-        ):
-            self._module_attribute(node, f"numpy.{base.attr}", attr)
+        # Attributes of other objects (`s.tofile`, `s.ctypes`) are refused by the
+        # restricted loader, which knows the object's type; here only modules are known.
+        module = self._module_of(node.value)
+        if module is not None:
+            self._module_attribute(node, module, attr)
+            if self._module_of(node) is not None and id(node) not in self.attribute_bases:
+                self._module_as_value(node, ast.unparse(node))
 
-    def _module_attribute(self, node: ast.AST, base: str, attr: str) -> None:
-        from lesr_torchrl.codegen.sandbox import NUMPY_ALLOWED, allowed_names
+    def _module_as_value(self, node: ast.AST, spelled: str) -> None:
+        raise self.reject(
+            node,
+            f"`{spelled}` may only be used as `{spelled}.name`: a module cannot be stored, "
+            "passed, returned or indexed; call its functions directly",
+        )
 
-        if base in self.numpy_aliases:
-            label, allowed = "np", NUMPY_ALLOWED
-        elif base in self.math_aliases:
-            label, allowed = "math", allowed_names("math")
-        elif base in ("numpy.linalg", "numpy.fft"):
-            label, allowed = "np." + base.split(".")[1], allowed_names(base)
-        else:
-            return
-        if attr in allowed:
+    def _module_attribute(self, node: ast.AST, module: str, attr: str) -> None:
+        from lesr_torchrl.codegen.sandbox import allowed_names
+
+        label = {"numpy": "np", "numpy.linalg": "np.linalg", "numpy.fft": "np.fft"}.get(
+            module, module
+        )
+        if attr in allowed_names(module):
             return
         if label == "np" and attr == "random":
             raise self.reject(
