@@ -11,7 +11,11 @@ configurations built by ``lesr_torchrl.transforms.make_env``:
   whole ``[num_envs, d]`` batch (the checker found it batch-safe);
 - ``per_row``: the same pair called once per sub-env.
 
-One single env (``num_envs = 1``, where both paths make one call) is measured too.
+One single env (``num_envs = 1``, where both paths make one call; what a training
+run steps) is measured too, and its ratio is reported on its own line and under
+``single_env_overhead_ratio``. The envs with the chain are those a training run uses
+(``make_env``: the chain as one ``LesrTransform`` pass in a ``LesrEnv``); ``plain`` is
+the raw ``GymWrapper`` (or ``SerialEnv`` of them), float64 observations and all.
 Rounds are interleaved (plain, baseline, batched, per_row, plain, ...) so that load
 changes on the machine hit every configuration alike; the figures are medians over
 rounds. Each rollout is timed twice: by the process's CPU time (the rollout is one
@@ -20,9 +24,11 @@ shared machine take the core) and by the wall clock. The overhead ratio is (time
 step with the chain) / (time per step plain), from the CPU time; ``*_wall`` keys give
 the wall-clock ratios.
 
-    python benchmarks/transform_overhead.py --quick --json benchmarks/results/transform_overhead.json
+    python benchmarks/transform_overhead.py --json benchmarks/results/transform_overhead.json \
+        --md benchmarks/results/transform_overhead.md
 
-The headline (batched Swimmer-v5 ratio, ``overhead_ratio`` in the JSON) is printed last.
+(``--quick``: shorter rollouts, fewer rounds, under a minute.) The headline (batched
+Swimmer-v5 ratio, ``overhead_ratio`` in the JSON) is printed last.
 """
 
 from __future__ import annotations
@@ -143,6 +149,7 @@ def measure(
 def main(argv: list[str] | None = None) -> dict:
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--num-envs", type=int, default=8, help="sub-envs of the SerialEnv")
+    p.add_argument("--md", metavar="PATH", default=None, help="write the table as markdown")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     steps, rounds = (60, 4) if args.quick else (400, 7)
@@ -184,11 +191,26 @@ def main(argv: list[str] | None = None) -> dict:
     results["ant_overhead_ratio"] = results[f"Ant-v5/{n}env"]["ratio_batched"]
     results["ant_overhead_ratio_per_row"] = results[f"Ant-v5/{n}env"]["ratio_per_row"]
     results["single_env_overhead_ratio"] = results["Swimmer-v5/1env"]["ratio_batched"]
+    results["single_env_overhead_ratio_baseline"] = results["Swimmer-v5/1env"]["ratio_baseline"]
+    results["ant_single_env_overhead_ratio"] = results["Ant-v5/1env"]["ratio_batched"]
     results["overhead_ratio_wall"] = results[f"Swimmer-v5/{n}env"]["ratio_batched_wall"]
     headers = ["task", "envs", *(f"{c} cpu us/step" for c in CONFIGS)]
     headers += ["batched/plain", "per_row/plain", "baseline/plain", "batched/plain (wall)"]
-    print(markdown_table(headers, rows))
+    table = markdown_table(headers, rows)
+    print(table)
     write_json(args.json, results)
+    if args.md is not None:
+        path = Path(args.md)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(
+            f"Per-step CPU time of a rollout, {steps} steps x {rounds} interleaved rounds "
+            f"(medians), torch threads = 1.\n\n{table}\n"
+        )
+    print(
+        f"single env (Swimmer-v5): {results['single_env_overhead_ratio']:.3f} with the "
+        f"pair, {results['single_env_overhead_ratio_baseline']:.3f} without (baseline "
+        f"mode); Ant-v5: {results['ant_single_env_overhead_ratio']:.3f}"
+    )
     print(
         f"overhead_ratio (Swimmer-v5, {n} envs, batched path): {results['overhead_ratio']:.3f}"
         f"  (per-row path: {results['overhead_ratio_per_row']:.3f}; wall clock, batched: "

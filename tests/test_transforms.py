@@ -487,3 +487,72 @@ def intrinsic_reward(updated_s):
     # The error names one state (found by retrying row by row), the one that breaks it.
     assert err.value.state.shape == (swimmer.source_dim,)
     assert err.value.state[1] > 0.0
+
+
+# ------------------------------------------------------------- the fused chain
+
+
+def _small_chain(task, code):
+    """The same chain as make_env's, from the single-job transforms."""
+    from lesr_torchrl.codegen import load_pair
+
+    rs, ir = load_pair(code.code, batched=code.batched)
+    return Compose(
+        SourceState(task.obs_parts),
+        StateRepresentation(
+            rs, source_dim=task.source_dim, n_features=code.n_features, batched=code.batched
+        ),
+        IntrinsicReward(ir, intrinsic_weight=task.intrinsic_weight, batched=code.batched),
+    )
+
+
+@pytest.mark.parametrize("task_id", ["Swimmer-v5", "PointMaze-Toy"])
+def test_fused_chain_equals_the_single_job_transforms(task_id):
+    task = short(get_task(task_id), 6)  # an episode end inside the rollout
+    code = checked(task)
+    steps = 10
+    actions = actions_for(task, steps)
+    fused = make_env(task, code, seed=0)
+    small = TransformedEnv(make_env(task, mode="baseline").base_env, _small_chain(task, code))
+    small.set_seed(0)
+    check_env_specs(small)
+    assert fused.full_observation_spec == small.full_observation_spec
+    assert fused.full_reward_spec == small.full_reward_spec
+    assert fused.full_state_spec == small.full_state_spec
+    fused.set_seed(0)
+    small.set_seed(0)
+    a = fused.rollout(steps, Replay(actions), break_when_any_done=False)
+    b = small.rollout(steps, Replay(actions), break_when_any_done=False)
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    for key in b.keys(True, True):
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+
+
+def test_partial_steps_and_appended_inverse_transforms(swimmer):
+    """break_when_all_done (partial steps) and an action transform appended later."""
+    from torchrl.envs import ClipTransform
+
+    task = get_task("Hopper-v5")
+    code = checked(task)
+    actions = actions_for(task, 60, (2,))
+    fast = make_env(task, code, num_envs=2, seed=0)
+    base = make_env(task, mode="baseline", num_envs=2).base_env
+    slow = TransformedEnv(base, _small_chain(task, code))
+    slow.set_seed(0)
+    a = fast.rollout(60, Replay(actions), break_when_all_done=True, break_when_any_done=False)
+    b = slow.rollout(60, Replay(actions), break_when_all_done=True, break_when_any_done=False)
+    for key in KEYS:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    # An appended inverse transform sees a copy of the input, as with torchrl's Compose.
+    env = make_env(swimmer, checked(swimmer), seed=0)
+    env.append_transform(
+        ClipTransform(in_keys_inv=["action"], out_keys_inv=["action"], low=-0.1, high=0.1)
+    )
+    td = env.reset()
+    td["action"] = torch.ones(swimmer.action_dim)
+    out = env.step(td)
+    assert out["action"].eq(1.0).all()
+    ref = make_env(swimmer, checked(swimmer), seed=0)
+    td = ref.reset()
+    td["action"] = torch.full((swimmer.action_dim,), 0.1)
+    torch.testing.assert_close(out["next", "source_state"], ref.step(td)["next", "source_state"])

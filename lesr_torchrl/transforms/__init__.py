@@ -4,11 +4,16 @@ Keys written (all float32): ``"source_state"`` (d), ``"lesr_features"`` (n),
 ``"joint_state"`` (d + n), ``"extrinsic_reward"``, ``"intrinsic_reward"``, ``"reward"``
 (training reward), ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"`` and,
 for robotics tasks, ``"success"``.
+
+:func:`make_env` runs the chain as one :class:`LesrTransform` pass (the work of
+:class:`SourceState`, :class:`StateRepresentation` and :class:`IntrinsicReward`, which
+stay available to compose alone) in a :class:`LesrEnv`.
 """
 
 from __future__ import annotations
 
 from lesr_torchrl.transforms._functions import CandidateFunctionError
+from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.factory import (
     MODES,
     lesr_transforms,
@@ -23,6 +28,9 @@ __all__ = [
     "MODES",
     "CandidateFunctionError",
     "IntrinsicReward",
+    "LesrCompose",
+    "LesrEnv",
+    "LesrTransform",
     "SourceState",
     "StateRepresentation",
     "lesr_transforms",

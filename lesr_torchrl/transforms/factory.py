@@ -32,6 +32,7 @@ from torchrl.envs.transforms import Compose, Transform
 
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
+from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
@@ -73,9 +74,11 @@ def lesr_transforms(
     ``SourceState`` (flatten to ``"source_state"``, float32) -> ``StateRepresentation``
     (``"lesr_features"`` and ``"joint_state"``, source first) -> ``IntrinsicReward``
     (``"extrinsic_reward"``, ``"intrinsic_reward"``, training ``"reward"``, and the
-    episode sums ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``). The
-    functions are loaded here from ``code.code`` with
-    :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
+    episode sums ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``), run
+    as one :class:`~lesr_torchrl.transforms.LesrTransform` pass (same keys and values
+    as ``Compose`` of the three) in a :class:`~lesr_torchrl.transforms.LesrCompose`
+    (more transforms can be appended to it). The functions are loaded here from
+    ``code.code`` with :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
 
     Args:
         task: the task (its ``obs_parts`` say how to flatten the observation).
@@ -94,13 +97,15 @@ def lesr_transforms(
     _check_mode(mode)
     w = task.intrinsic_weight if intrinsic_weight is None else float(intrinsic_weight)
     d = task.source_dim
-    transforms: list[Transform] = [SourceState(task.obs_parts)]
+    source = SourceState(task.obs_parts)
     if mode == "baseline":
-        transforms += [
-            StateRepresentation(None, source_dim=d, n_features=0),
-            IntrinsicReward(None, intrinsic_weight=0.0),
-        ]
-        return Compose(*transforms)
+        return LesrCompose(
+            LesrTransform(
+                source,
+                StateRepresentation(None, source_dim=d, n_features=0),
+                IntrinsicReward(None, intrinsic_weight=0.0),
+            )
+        )
     if code is None:
         raise ValueError(
             f"mode {mode!r} needs a validated pair of functions; pass the CheckedCode "
@@ -118,18 +123,20 @@ def lesr_transforms(
         "no_intrinsic": (1.0, 0.0),
         "intrinsic_only": (0.0, 1.0),
     }.get(mode, (1.0, w))
-    transforms += [
-        StateRepresentation(
-            revise_state, source_dim=d, n_features=code.n_features, batched=code.batched
-        ),
-        IntrinsicReward(
-            intrinsic_reward,
-            intrinsic_weight=weight,
-            extrinsic_weight=extrinsic_weight,
-            batched=code.batched,
-        ),
-    ]
-    return Compose(*transforms)
+    return LesrCompose(
+        LesrTransform(
+            source,
+            StateRepresentation(
+                revise_state, source_dim=d, n_features=code.n_features, batched=code.batched
+            ),
+            IntrinsicReward(
+                intrinsic_reward,
+                intrinsic_weight=weight,
+                extrinsic_weight=extrinsic_weight,
+                batched=code.batched,
+            ),
+        )
+    )
 
 
 class _SuccessReader(BaseInfoDictReader):
@@ -175,7 +182,9 @@ def make_env(
 ) -> TransformedEnv:
     """A TorchRL env of the task with the LESR chain.
 
-    One env is ``TransformedEnv(GymWrapper(make_gym_env(task)), lesr_transforms(...))``.
+    One env is ``LesrEnv(GymWrapper(make_gym_env(task)), lesr_transforms(...))``
+    (:class:`~lesr_torchrl.transforms.LesrEnv`: a ``TransformedEnv`` with a leaner step,
+    same results).
     With ``num_envs > 1`` the raw envs run in a ``SerialEnv``, or a ``ParallelEnv``
     when ``parallel`` (it spawns processes: guard your script with ``if __name__ ==
     "__main__":``), and the chain sits on top of it: the candidate's functions run in
@@ -214,7 +223,7 @@ def make_env(
     else:
         batched_cls = ParallelEnv if parallel else SerialEnv
         base = batched_cls(num_envs, functools.partial(_make_base, task, device), device=device)
-    env = TransformedEnv(base, chain)
+    env = LesrEnv(base, chain)
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -1,0 +1,497 @@
+"""The whole LESR chain in one transform pass, and the ``Compose`` that carries it.
+
+:class:`LesrTransform` does, per step, what ``Compose(SourceState, StateRepresentation,
+IntrinsicReward)`` does, with the same keys, values, specs and errors, in one pass:
+on a small env the cost of a transform chain is bookkeeping (a transform call, a
+``TensorDict`` lookup, a torch op on a ``[1]`` tensor each cost about a microsecond,
+as much as the arithmetic), so the pass reads each input once, computes in numpy on
+views of the env's tensors and writes every output with one unvalidated
+``TensorDict`` assignment. The small transforms stay available and composable; this
+one is built from them and takes their configuration.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.batched_envs import BatchedEnvBase
+from torchrl.envs.transforms import Compose, Transform
+
+from lesr_torchrl.transforms.reward import IntrinsicReward
+from lesr_torchrl.transforms.state import SourceState, StateRepresentation
+
+__all__ = ["LesrCompose", "LesrEnv", "LesrTransform"]
+
+
+def _numpy(value: torch.Tensor) -> np.ndarray:
+    """A numpy view of a CPU tensor (a copy for other devices or tensors with grad)."""
+    try:
+        return value.numpy()
+    except (TypeError, RuntimeError):
+        return value.detach().cpu().numpy()
+
+
+def _setter(td: TensorDictBase):
+    """``td``'s fastest correct ``set`` of a string key to a tensor.
+
+    On an unlocked plain ``TensorDict`` that is a store into its entry dict, what
+    ``TensorDict.set`` ends with after validating the value: the values written here
+    are built with the tensordict's batch shape (from its own entries) and device, so
+    the validation would pass.
+    """
+    if type(td) is TensorDict and not td.is_locked:
+        return td._tensordict.__setitem__
+    return td.set
+
+
+def _deleter(td: TensorDictBase):
+    """``td``'s fastest correct ``del_`` of a string key (see :func:`_setter`)."""
+    if type(td) is TensorDict and not td.is_locked:
+        return td._tensordict.__delitem__
+    return td.del_
+
+
+class LesrTransform(Transform):
+    """Source state, features, joint state, intrinsic and training reward, episode sums.
+
+    Equivalent to ``Compose(source, representation, reward)`` (same keys, values,
+    specs, non-finite counts and :class:`~lesr_torchrl.transforms.CandidateFunctionError`),
+    in one transform pass. It reads its configuration from the three transforms, which
+    must be chained (``representation`` reads ``source``'s key, ``reward`` reads
+    ``representation``'s joint state).
+
+    Args:
+        source: how the source state is flattened (:class:`SourceState`).
+        representation: the features and the joint state (:class:`StateRepresentation`).
+        reward: the intrinsic and training reward and the episode sums
+            (:class:`IntrinsicReward`).
+
+    Examples:
+        >>> import numpy as np
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> t = LesrTransform(
+        ...     SourceState(),
+        ...     StateRepresentation(
+        ...         lambda s: np.concatenate([s, [s @ s]]), source_dim=8, n_features=1
+        ...     ),
+        ...     IntrinsicReward(lambda u: -u[-1], intrinsic_weight=0.1),
+        ... )
+        >>> td = TransformedEnv(GymEnv("Swimmer-v5"), t).rollout(3)
+        >>> td["joint_state"].shape, td["next", "intrinsic_reward"].shape
+        (torch.Size([3, 9]), torch.Size([3, 1]))
+    """
+
+    def __init__(
+        self, source: SourceState, representation: StateRepresentation, reward: IntrinsicReward
+    ):
+        if representation.in_keys[0] != source.out_keys[0]:
+            raise ValueError(
+                f"LesrTransform: the representation reads {representation.in_keys[0]!r} "
+                f"but the source state is written to {source.out_keys[0]!r}; use Compose."
+            )
+        if reward._caller is not None and reward._in_key != representation.joint_key:
+            raise ValueError(
+                f"LesrTransform: the intrinsic reward reads {reward._in_key!r}, not the "
+                f"joint state {representation.joint_key!r}; use Compose."
+            )
+        out_keys = [*source.out_keys, *representation.out_keys, *reward.out_keys]
+        super().__init__(in_keys=list(source.in_keys), out_keys=out_keys)
+        self.source = source
+        self.representation = representation
+        self.reward = reward
+        # Plain attributes read in the hot path (nn.Module attribute lookup is slow).
+        self._parts = [
+            (key, None if idx is None else np.asarray(idx, dtype=np.intp))
+            for key, idx in source.parts
+        ]
+        self._obs_keys = tuple(source.in_keys)
+        self._del_keys = source.del_keys
+        self._source_key = source.out_keys[0]
+        self._d = representation.source_dim
+        self._n = representation.n_features
+        self._rs = representation._caller
+        self._features_key = representation.features_key
+        self._joint_key = representation.joint_key
+        self._ir = reward._caller
+        self._in_key = reward._in_key
+        self._w = reward.intrinsic_weight
+        self._ew = reward.extrinsic_weight
+        self._reward_key = reward.reward_key
+        self._reward_keys = (reward.extrinsic_key, reward.intrinsic_key, reward.reward_key)
+        self._episode_keys = reward.episode_keys
+
+    # -- the pass --------------------------------------------------------------------
+    def _source_np(self, td: TensorDictBase) -> tuple[np.ndarray, torch.device]:
+        """The float32 source state (a fresh array) and the observation's device;
+        removes the consumed keys."""
+        get = td._get_str if type(td) is TensorDict else td.get
+        if not self._parts:
+            value = get(self._obs_keys[0], None)
+            if value is None:
+                value = td.get(self._obs_keys[0])  # the KeyError naming the key
+            src = _numpy(value).astype(np.float32)
+        else:
+            values = []
+            for key, index in self._parts:
+                value = td.get(key)
+                part = _numpy(value)
+                values.append(part if index is None else part[..., index])
+            # Concatenating before the cast gives the same float32 values.
+            src = np.concatenate(values, axis=-1).astype(np.float32)
+        if self._del_keys:
+            delete = _deleter(td)
+            for key in self._obs_keys:
+                delete(key)
+        return src, value.device
+
+    def _observe(self, td: TensorDictBase, set_) -> None:
+        src, device = self._source_np(td)
+        d = self._d
+        if self._rs is not None and src.shape[-1] != d:
+            raise ValueError(
+                f"StateRepresentation: the source state has {src.shape[-1]} dims but the "
+                f"functions were validated for {d}; check the task."
+            )
+        on_cpu = device.type == "cpu"
+        source = torch.from_numpy(src)
+        set_(self._source_key, source if on_cpu else source.to(device))
+        if self._rs is None:
+            if self._joint_key:
+                joint = torch.from_numpy(src.copy())
+                set_(self._joint_key, joint if on_cpu else joint.to(device))
+            return
+        out = self._rs(src.astype(np.float64))
+        buf = np.empty((*src.shape[:-1], d + self._n), dtype=np.float32)
+        buf[..., :d] = src
+        buf[..., d:] = out[..., d:]
+        joint = torch.from_numpy(buf)
+        if not on_cpu:
+            joint = joint.to(device)
+        set_(self._features_key, joint.narrow(-1, d, self._n))
+        if self._joint_key:
+            set_(self._joint_key, joint)
+
+    def _rewards(self, tensordict: TensorDictBase, next_td: TensorDictBase, set_) -> None:
+        reward_t = next_td.get(self._reward_key)
+        get = tensordict._get_str if type(tensordict) is TensorDict else tensordict.get
+        reward = _numpy(reward_t)
+        shape = reward.shape
+        out = np.empty((3 + len(self._episode_keys), *shape), dtype=np.float32)
+        # A copy: the training reward replaces the env's under its key.
+        out[0] = reward
+        ext, r_i = out[0], out[1]
+        if self._ir is None:
+            r_i[...] = 0.0
+        else:
+            joint = get(self._in_key, None)
+            if joint is None:
+                raise KeyError(
+                    f"IntrinsicReward: the input tensordict has no {self._in_key!r} (the "
+                    f"state the action was taken in); step with the tensordict returned by "
+                    f"reset() or by the previous step."
+                )
+            r_i[...] = self._ir(_numpy(joint).astype(np.float64)).reshape(shape)
+        if self._ew == 1.0:
+            out[2] = ext + self._w * r_i
+        else:
+            out[2] = self._ew * ext + self._w * r_i
+        for k, (key, value) in enumerate(zip(self._episode_keys, (ext, r_i), strict=False)):
+            previous = get(key, None)
+            if previous is None:
+                out[3 + k] = value
+            else:
+                out[3 + k] = _numpy(previous) + value
+        values = torch.from_numpy(out)
+        device = reward_t.device
+        if device.type != "cpu":
+            values = values.to(device)
+        values = values.unbind(0)
+        for key, value in zip(self._reward_keys, values, strict=False):
+            set_(key, value)
+        for key, value in zip(self._episode_keys, values[3:], strict=True):
+            set_(key, value)
+
+    # -- Transform API ---------------------------------------------------------------
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        self._observe(next_tensordict, _setter(next_tensordict))
+        return next_tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        set_ = _setter(next_tensordict)
+        self._observe(next_tensordict, set_)
+        self._rewards(tensordict, next_tensordict, set_)
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Applies the chain to a transition tensordict (root = s_t, ``"next"`` = r)."""
+        self._observe(tensordict, tensordict.set)
+        self._rewards(tensordict, tensordict.get("next"), tensordict.get("next").set)
+        return tensordict
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        self._observe(tensordict_reset, _setter(tensordict_reset))
+        return self.reward._reset(tensordict, tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec = self.source.transform_observation_spec(observation_spec)
+        observation_spec = self.representation.transform_observation_spec(observation_spec)
+        if self._episode_keys:
+            observation_spec.update(self._episode_spec())
+        return observation_spec
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        return self.reward.transform_reward_spec(reward_spec)
+
+    def _episode_spec(self) -> Composite:
+        base = self.parent.full_reward_spec[self._reward_key]
+        spec = Unbounded(shape=base.shape, dtype=torch.float32, device=base.device)
+        return Composite(
+            {key: spec.clone() for key in self._episode_keys},
+            shape=self.parent.batch_size,
+            device=base.device,
+        )
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        # As IntrinsicReward: the state the action was taken in and the sums are state.
+        state_spec = input_spec.get("full_state_spec", None)
+        if state_spec is None:
+            state_spec = Composite(shape=input_spec.shape, device=input_spec.device)
+        if self._ir is not None:
+            observed = self.transform_observation_spec(self.parent.full_observation_spec.clone())
+            state_spec[self._in_key] = observed[self._in_key].clone()
+        if self._episode_keys:
+            state_spec.update(self._episode_spec())
+        input_spec["full_state_spec"] = state_spec
+        return input_spec
+
+    def nonfinite_counts(self) -> dict[str, int]:
+        """Non-finite features and intrinsic rewards replaced by 0 (nonzero counts only)."""
+        return {**self.representation.nonfinite_counts(), **self.reward.nonfinite_counts()}
+
+
+class LesrCompose(Compose):
+    """A ``Compose`` that hands the step input to the env uncopied when no inverse runs.
+
+    ``TransformedEnv`` passes each step's input through ``transform.inv``, which makes
+    a shallow copy of the whole tensordict (nested ``"next"`` included) so that
+    inverse transforms do not write into the caller's data. When no transform of the
+    chain has an inverse (the LESR chain has none) and the input carries no partial-step
+    mask, nothing would be written, so the copy is skipped. Transforms appended later
+    (e.g. an action ``ClipTransform``) bring the copy back.
+    """
+
+    _no_inverse: bool | None = None
+
+    def _check_no_inverse(self) -> bool:
+        no_inverse = all(
+            type(t)._inv_call is Transform._inv_call and not t.in_keys_inv for t in self.transforms
+        )
+        self.__dict__["_no_inverse"] = no_inverse
+        return no_inverse
+
+    def inv(self, *args: Any, **kwargs: Any) -> Any:
+        """``Compose.inv``; the input itself when there is no inverse to run (see above)."""
+        if not kwargs and len(args) == 1 and isinstance(args[0], TensorDictBase):
+            no_inverse = self.__dict__.get("_no_inverse")
+            if no_inverse is None:
+                no_inverse = self._check_no_inverse()
+            if no_inverse and args[0].get("_step", None) is None:
+                return args[0]
+        return super().inv(*args, **kwargs)
+
+    def append(self, transform: Any) -> None:
+        """``Compose.append``; the next ``inv`` checks the chain for inverses again."""
+        self.__dict__["_no_inverse"] = None
+        super().append(transform)
+
+    def insert(self, index: int, transform: Any) -> None:
+        """``Compose.insert``; the next ``inv`` checks the chain for inverses again."""
+        self.__dict__["_no_inverse"] = None
+        super().insert(index, transform)
+
+    def empty_cache(self) -> None:
+        self.__dict__["_no_inverse"] = None
+        super().empty_cache()
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for t in self._modules["transforms"]:
+            next_tensordict = t._step(tensordict, next_tensordict)
+        return next_tensordict
+
+
+_ENV_COMPLETE_DONE = EnvBase._complete_done.__func__
+
+
+class LesrEnv(TransformedEnv):
+    """A ``TransformedEnv`` with a leaner step: the same results, less bookkeeping.
+
+    Per step ``TransformedEnv`` looks up specs it could keep: the expected shape of
+    every reward key (three with the LESR chain) through the output spec, and the base
+    env's done keys through its spec items. Here both are read once per spec object
+    (a new spec, e.g. after ``append_transform``, is read again) and the checks run on
+    the cached shapes. A step whose input carries a partial-step mask or a preset
+    ``"next"``, an env with ``run_type_checks``, and done specs with nested entries take
+    the ``TransformedEnv`` path unchanged.
+    """
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if (
+            type(tensordict) is not TensorDict
+            or tensordict._get_str("_step", None) is not None
+            or tensordict._get_str("next", None) is not None
+        ):
+            return super()._step(tensordict)
+        modules = self._modules
+        transform, base = modules["_transform"], modules["base_env"]
+        tensordict_in = transform.inv(tensordict)
+        next_tensordict = base._step(self._base_input(base, tensordict_in))
+        self._complete_base_done(base, next_tensordict)
+        return transform._step(tensordict_in, next_tensordict)
+
+    def _base_input(self, base: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
+        """The step input the base env reads: for a batched env, only its input keys.
+
+        A batched env splits its input into one tensordict per sub-env, entry by
+        entry; the chain's own entries (source, features, joint state, sums) would
+        make that several times dearer and the sub-envs do not read them.
+        """
+        if not isinstance(base, BatchedEnvBase):
+            return tensordict
+        input_spec = base.input_spec
+        plan = self.__dict__.get("_lesr_input_plan")
+        if plan is None or plan[0] is not input_spec:
+            keys = [
+                *base.full_action_spec.keys(True, True),
+                *base.full_state_spec.keys(True, True),
+            ]
+            plan = (input_spec, keys)
+            self.__dict__["_lesr_input_plan"] = plan
+        return tensordict.select(*plan[1], strict=False)
+
+    def _complete_base_done(self, base: EnvBase, data: TensorDictBase) -> None:
+        done_spec = base.full_done_spec
+        plan = self.__dict__.get("_lesr_done_plan")
+        if plan is None or plan[0] is not done_spec:
+            plan = (done_spec, _done_plan(base, done_spec))
+            self.__dict__["_lesr_done_plan"] = plan
+        keys = plan[1]
+        if keys is None or type(data) is not TensorDict:
+            base._complete_done(done_spec, data)
+            return
+        ndim = done_spec.ndim
+        lead = tuple(data.batch_size[:-ndim] if ndim else data.batch_size)
+        for key, shape in keys:
+            value = data._get_str(key, None)
+            if value is None:
+                # A missing done entry: torchrl's completion (done <-> terminated).
+                base._complete_done(done_spec, data)
+                return
+            full = (*lead, *shape) if lead else shape
+            if value.shape != full:
+                data.set(key, value.reshape(full))
+
+    @property
+    def device(self) -> torch.device | None:
+        # Read once per output spec (the rollout asks every step); a transform that
+        # moves the env (appended or inserted) empties the spec cache.
+        spec = self.__dict__.get("_output_spec")
+        cached = self.__dict__.get("_lesr_device")
+        if spec is not None and cached is not None and cached[0] is spec:
+            return cached[1]
+        device = TransformedEnv.device.fget(self)
+        if spec is not None:
+            self.__dict__["_lesr_device"] = (spec, device)
+        return device
+
+    def _post_step_mdp_hooks(
+        self, tensordict: TensorDictBase, tensordict_: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        modules = self._modules
+        transform, base = modules["_transform"], modules["base_env"]
+        if not _default_post_step_hooks(transform):
+            tensordict, tensordict_ = transform._post_step_mdp_hooks(tensordict, tensordict_)
+        if base is not None and base._post_step_mdp_hooks is not None:
+            tensordict, tensordict_ = base._post_step_mdp_hooks(tensordict, tensordict_)
+        return tensordict, tensordict_
+
+    def _spec_plan(self) -> tuple[Composite, torch.Size, list]:
+        """``(output spec, batch size, [(reward key, shape)])``, read once per spec."""
+        output_spec = self.output_spec
+        plan = self.__dict__.get("_lesr_reward_plan")
+        if plan is None or plan[0] is not output_spec:
+            reward_spec = output_spec["full_reward_spec"]
+            shapes = []
+            for key in self.reward_keys:
+                shape = tuple(reward_spec[key].shape)
+                # EnvBase does not check a reward of variable (or empty) shape.
+                shapes.append((key, shape, all(s > 0 for s in shape)))
+            plan = (output_spec, self.batch_size, shapes)
+            self.__dict__["_lesr_reward_plan"] = plan
+        return plan
+
+    def _assert_tensordict_shape(self, tensordict: TensorDictBase) -> None:
+        batch_size = self._spec_plan()[1]
+        if (
+            self._modules["base_env"].batch_locked or batch_size != ()
+        ) and tensordict.batch_size != batch_size:
+            raise RuntimeError(
+                f"Expected a tensordict with shape==env.batch_size, "
+                f"got {tensordict.batch_size} and {batch_size}"
+            )
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        if self._modules["base_env"].run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        _, batch_size, shapes = self._spec_plan()
+        dims = len(batch_size)
+        batch = next_tensordict_out.batch_size
+        lead = tuple(batch[:-dims] if dims else batch)
+        lead_checked = all(s > 0 for s in lead)
+        plain = type(next_tensordict_out) is TensorDict
+        for key, shape, checked in shapes:
+            if not (checked and lead_checked):
+                continue
+            expected = (*lead, *shape) if lead else shape
+            if plain and isinstance(key, str):
+                reward = next_tensordict_out._get_str(key, None)
+                if reward is None:
+                    reward = next_tensordict_out.get(key)  # the KeyError naming the key
+            else:
+                reward = next_tensordict_out.get(key)
+            if reward.shape != expected:
+                next_tensordict_out.set(key, reward.view(expected))
+        # TransformedEnv._complete_done is a no-op: the base env's is done in _step.
+        return next_tensordict_out
+
+
+_DEFAULT_POST_STEP_HOOKS = Transform._post_step_mdp_hooks
+
+
+def _default_post_step_hooks(transform: Transform) -> bool:
+    """Whether ``transform`` (and, for a ``LesrCompose``, each of its transforms) keeps
+    the no-op post-step-mdp hook, so that calling it can be skipped."""
+    if isinstance(transform, LesrCompose):
+        return all(
+            type(t)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
+            for t in transform._modules["transforms"]
+        )
+    return type(transform)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
+
+
+def _done_plan(base: EnvBase, done_spec: Composite) -> list[tuple[str, tuple[int, ...]]] | None:
+    """``(key, shape)`` of each done entry when the fast completion applies, else None."""
+    if type(base)._complete_done.__func__ is not _ENV_COMPLETE_DONE:
+        return None
+    plan = []
+    for key, spec in done_spec.items():
+        if not isinstance(key, str) or isinstance(spec, Composite):
+            return None
+        plan.append((key, tuple(spec.shape)))
+    return plan
