@@ -1,0 +1,532 @@
+"""Where candidate trainings execute: local worker processes, Ray tasks, or inline.
+
+All three executors share one method, ``map(fn, list_of_kwargs)``, which calls
+``fn(**kwargs)`` for every entry and yields ``(index, result)`` pairs in completion
+order. A call that could not produce a result (the worker was killed, ran out of
+memory, segfaulted, raised, or passed its wall-clock limit) yields a
+:class:`TaskFailure` in place of the result, so one bad candidate never stops the
+others. The function the search runs is :func:`run_candidate` (plain dict in, plain
+dict out), the same in every executor.
+
+Progress: when ``map`` is given ``on_progress``, ``fn`` is called with an extra
+``progress`` keyword, a callable taking one dict; every dict it receives reaches
+``on_progress(index, info)`` in the driver. Local workers send it over their own
+result pipe (one pipe per worker, so a killed worker can corrupt nothing shared);
+Ray tasks report only their start.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import wait as _wait
+from typing import Any
+
+__all__ = [
+    "InlineExecutor",
+    "LocalExecutor",
+    "RayExecutor",
+    "TaskFailure",
+    "make_executor",
+    "run_candidate",
+]
+
+_log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[int, dict[str, Any]], None]
+
+# Seconds between two progress messages from one worker: enough for a live view,
+# few enough that the pipe never fills.
+_PROGRESS_INTERVAL_S = 0.5
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """Why a call produced no result.
+
+    Args:
+        kind: ``"died"`` (the worker process ended without answering: killed,
+            segfault, out of memory), ``"timeout"`` (past the wall-clock limit, the
+            worker was killed), or ``"raised"`` (``fn`` raised; ``error`` holds the
+            traceback).
+        error: a readable explanation.
+        exitcode: the worker's exit code where known (negative: the signal number).
+    """
+
+    kind: str
+    error: str
+    exitcode: int | None = None
+
+
+class InlineExecutor:
+    """Runs every call in the current process, one after the other (debugging).
+
+    Examples:
+        >>> list(InlineExecutor().map(pow, [{"base": 2, "exp": 3}, {"base": 3, "exp": 2}]))
+        [(0, 8), (1, 9)]
+    """
+
+    name = "inline"
+
+    def map(
+        self,
+        fn: Callable[..., Any],
+        kwargs_list: Sequence[dict[str, Any]],
+        *,
+        on_progress: ProgressFn | None = None,
+    ) -> Iterator[tuple[int, Any]]:
+        for index, kwargs in enumerate(kwargs_list):
+            kwargs = dict(kwargs)
+            if on_progress is not None:
+                on_progress(index, {"event": "started", "pid": os.getpid()})
+                kwargs["progress"] = functools.partial(on_progress, index)
+            try:
+                result = fn(**kwargs)
+            except Exception:  # one call's failure is its own result
+                yield index, TaskFailure("raised", traceback.format_exc())
+                continue
+            yield index, result
+
+
+def _set_torch_threads(n: int) -> None:
+    """One torch thread per worker: K workers share the cores, oversubscription
+    would slow all of them down. Torch reads OMP_NUM_THREADS when first imported;
+    a torch already imported (by the unpickled function's module) is set directly."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
+    else:
+        os.environ["OMP_NUM_THREADS"] = str(n)
+        os.environ["MKL_NUM_THREADS"] = str(n)
+
+
+def _quiet_worker_logs() -> None:
+    # torchrl logs each buffer's creation at INFO to stdout; from K workers at once
+    # it buries the driver's progress lines.
+    # torchrl reads RL_LOGGING_LEVEL when imported; a torchrl already imported (the
+    # fork server preloads it) is set directly. A level the user chose is kept.
+    level = os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+    logging.getLogger("torchrl").setLevel(level)
+
+
+def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> None:
+    _set_torch_threads(torch_threads)
+    _quiet_worker_logs()
+    if with_progress:
+        last = [0.0]
+
+        def progress(info: dict[str, Any]) -> None:
+            now = time.monotonic()
+            final = bool(info.get("final"))
+            if final or now - last[0] >= _PROGRESS_INTERVAL_S:
+                last[0] = now
+                conn.send(("progress", dict(info)))
+
+        kwargs = dict(kwargs, progress=progress)
+    try:
+        result = fn(**kwargs)
+    except BaseException:
+        conn.send(("raised", traceback.format_exc()))
+    else:
+        conn.send(("result", result))
+    conn.close()
+
+
+@dataclass
+class _Running:
+    process: Any
+    conn: Any
+    started: float
+
+
+# What the fork server imports once, so that each worker starts with torch and the
+# trainer loaded instead of importing them again (seconds per candidate).
+_PRELOAD = ("__main__", "torch", "lesr_torchrl.train")
+
+
+def _default_start_method() -> str:
+    # forkserver: a fresh process per call, forked from a clean single-threaded
+    # server that has the heavy modules imported; spawn where there is none.
+    if sys.platform.startswith("linux") and "forkserver" in mp.get_all_start_methods():
+        return "forkserver"
+    return "spawn"
+
+
+class LocalExecutor:
+    """One fresh worker process per call, at most ``max_workers`` at a time, one
+    torch thread each.
+
+    A fresh process per call isolates candidates: state leaks nothing from one to
+    the next, and a worker that dies (SIGKILL, segfault, out of memory) fails only
+    its own call, reported as a :class:`TaskFailure`. On Linux workers are forked
+    from a fork server that imported torch and the trainer once (``preload``);
+    elsewhere they are spawned. Either way ``fn`` must be importable by name (a
+    module-level function), and a script using this executor must guard its entry
+    point with ``if __name__ == "__main__":``.
+
+    Args:
+        max_workers: concurrent workers; ``None`` uses ``os.cpu_count()``.
+        timeout_s: wall-clock limit per call; the worker is killed past it.
+        torch_threads: ``torch.set_num_threads`` in each worker.
+        start_method: ``"forkserver"`` or ``"spawn"``; ``None`` picks forkserver on
+            Linux, else spawn.
+        preload: modules the fork server imports before forking workers (it is
+            started once per process, so the first executor's list counts).
+
+    Examples:
+        >>> ex = LocalExecutor(max_workers=2)
+        >>> sorted(ex.map(pow, [{"base": 2, "exp": 3}, {"base": 3, "exp": 2}]))
+        [(0, 8), (1, 9)]
+    """
+
+    name = "local"
+
+    def __init__(
+        self,
+        max_workers: int | None = None,
+        *,
+        timeout_s: float | None = None,
+        torch_threads: int = 1,
+        start_method: str | None = None,
+        preload: Sequence[str] = _PRELOAD,
+    ) -> None:
+        self.max_workers = max(1, int(max_workers or os.cpu_count() or 1))
+        self.timeout_s = timeout_s
+        self.torch_threads = torch_threads
+        self.start_method = start_method or _default_start_method()
+        self.preload = list(preload)
+
+    def map(
+        self,
+        fn: Callable[..., Any],
+        kwargs_list: Sequence[dict[str, Any]],
+        *,
+        on_progress: ProgressFn | None = None,
+    ) -> Iterator[tuple[int, Any]]:
+        ctx = mp.get_context(self.start_method)
+        if self.start_method == "forkserver":
+            ctx.set_forkserver_preload(self.preload)
+        pending = deque(enumerate(kwargs_list))
+        running: dict[int, _Running] = {}
+        exiting: list[Any] = []  # workers that answered and are shutting down
+        try:
+            while pending or running:
+                # A worker that answered may take seconds to exit (torch and env
+                # finalizers): the next one starts meanwhile.
+                while pending and len(running) < self.max_workers:
+                    index, kwargs = pending.popleft()
+                    recv, send = ctx.Pipe(duplex=False)
+                    process = ctx.Process(
+                        target=_worker_main,
+                        args=(fn, dict(kwargs), send, self.torch_threads, on_progress is not None),
+                        name=f"lesr-worker-{index}",
+                    )
+                    process.start()
+                    send.close()  # the child holds the write end; EOF when it dies
+                    running[index] = _Running(process, recv, time.monotonic())
+                    if on_progress is not None:
+                        on_progress(index, {"event": "started", "pid": process.pid})
+                handles = [r.conn for r in running.values()]
+                handles += [r.process.sentinel for r in running.values()]
+                _wait(handles, timeout=0.5)
+                for index in list(running):
+                    outcome = self._poll(index, running[index], on_progress)
+                    if outcome is not None:
+                        exiting.append(running.pop(index).process)
+                        yield index, outcome
+                exiting = [p for p in exiting if p.is_alive()]
+        finally:
+            # Reached on normal end, on an exception in the consumer, and on
+            # Ctrl-C: no worker outlives the map.
+            for r in running.values():
+                if r.process.is_alive():
+                    r.process.kill()
+                r.process.join(timeout=5)
+                r.conn.close()
+            for process in exiting:
+                process.join(timeout=10)  # answered already: let it finish exiting
+                if process.is_alive():
+                    process.kill()
+                    process.join(timeout=5)
+
+    def _poll(self, index: int, r: _Running, on_progress: ProgressFn | None) -> Any | None:
+        """Read what the worker sent; return its outcome once it has one."""
+        try:
+            while r.conn.poll():
+                kind, value = r.conn.recv()
+                if kind == "progress":
+                    if on_progress is not None:
+                        on_progress(index, value)
+                    continue
+                # No join here: the worker's own teardown (torch, envs) can take
+                # seconds, the result is already in hand. map() reaps it later.
+                r.conn.close()
+                if kind == "raised":
+                    return TaskFailure("raised", value, r.process.exitcode)
+                return value
+        except (EOFError, OSError):
+            pass  # the pipe closed without a result: the worker died (below)
+        if not r.process.is_alive():
+            r.process.join()
+            r.conn.close()
+            code = r.process.exitcode
+            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit {code}"
+            return TaskFailure(
+                "died",
+                f"the worker process ended without a result ({how}); it may have been "
+                "killed, run out of memory or crashed",
+                code,
+            )
+        if self.timeout_s is not None and time.monotonic() - r.started > self.timeout_s:
+            r.process.kill()
+            r.process.join(timeout=5)
+            r.conn.close()
+            return TaskFailure(
+                "timeout",
+                f"the candidate ran past its wall-clock limit of {self.timeout_s:g} s and "
+                "was stopped; raise --candidate-timeout or lower the step budget",
+                r.process.exitcode,
+            )
+        return None
+
+
+def _ray_call(fn, kwargs, torch_threads):
+    _set_torch_threads(torch_threads)
+    _quiet_worker_logs()
+    return fn(**kwargs)
+
+
+class RayExecutor:
+    """Runs every call as a Ray task (clusters); ``ray`` is imported on first use.
+
+    Connects to ``address`` (``"auto"`` or ``"ray://host:10001"``); with no address
+    and no Ray running in this process, starts a local instance. Tasks are not
+    retried (``max_retries=0``): a task whose worker dies yields a
+    :class:`TaskFailure` like a local worker would.
+
+    Args:
+        address: the Ray cluster to connect to; ``None`` for a local instance.
+        num_cpus: CPUs reserved per call.
+        num_gpus: GPUs (fraction allowed) reserved per call.
+        timeout_s: wall-clock limit per call; the task is cancelled past it.
+        torch_threads: ``torch.set_num_threads`` in each task.
+        init_kwargs: extra keywords for ``ray.init`` when this executor starts Ray.
+
+    Examples:
+        >>> ex = RayExecutor(init_kwargs={"num_cpus": 2})  # doctest: +SKIP
+        >>> sorted(ex.map(pow, [{"base": 2, "exp": 3}]))  # doctest: +SKIP
+        [(0, 8)]
+    """
+
+    name = "ray"
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        num_cpus: float = 1,
+        num_gpus: float = 0,
+        timeout_s: float | None = None,
+        torch_threads: int = 1,
+        init_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        self.address = address
+        self.num_cpus = num_cpus
+        self.num_gpus = num_gpus
+        self.timeout_s = timeout_s
+        self.torch_threads = torch_threads
+        self.init_kwargs = dict(init_kwargs or {})
+
+    def _ray(self):
+        try:
+            import ray
+        except ImportError as err:
+            raise RuntimeError(
+                "--executor ray needs the ray package: pip install 'lesr-torchrl[ray]'"
+            ) from err
+        if not ray.is_initialized():
+            kwargs = {"include_dashboard": False, "log_to_driver": False}
+            kwargs.update(self.init_kwargs)
+            if self.address:
+                kwargs.pop("num_cpus", None)
+                kwargs.pop("num_gpus", None)
+                ray.init(address=self.address, **kwargs)
+            else:
+                ray.init(**kwargs)
+        return ray
+
+    def map(
+        self,
+        fn: Callable[..., Any],
+        kwargs_list: Sequence[dict[str, Any]],
+        *,
+        on_progress: ProgressFn | None = None,
+    ) -> Iterator[tuple[int, Any]]:
+        ray = self._ray()
+        remote = ray.remote(_ray_call).options(
+            num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_retries=0
+        )
+        refs: dict[Any, tuple[int, float]] = {}
+        for index, kwargs in enumerate(kwargs_list):
+            refs[remote.remote(fn, dict(kwargs), self.torch_threads)] = (index, time.monotonic())
+            if on_progress is not None:
+                on_progress(index, {"event": "submitted"})
+        try:
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
+                for ref in ready:
+                    index, _started = refs.pop(ref)
+                    yield index, self._get(ray, ref)
+                if self.timeout_s is None:
+                    continue
+                now = time.monotonic()
+                for ref, (index, started) in list(refs.items()):
+                    # Ray queues tasks beyond the cluster's capacity; the clock runs
+                    # from submission, so size timeout_s for the queue too.
+                    if now - started > self.timeout_s:
+                        ray.cancel(ref, force=True)
+                        refs.pop(ref)
+                        yield (
+                            index,
+                            TaskFailure(
+                                "timeout",
+                                f"the Ray task ran past its wall-clock limit of {self.timeout_s:g} s "
+                                "and was cancelled",
+                            ),
+                        )
+        finally:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+
+    @staticmethod
+    def _get(ray, ref) -> Any:
+        try:
+            return ray.get(ref)
+        except ray.exceptions.RayTaskError as err:
+            return TaskFailure("raised", str(err))
+        except ray.exceptions.RayError as err:  # worker crashed, node died, cancelled
+            return TaskFailure("died", f"the Ray worker ended without a result: {err}")
+
+
+def make_executor(
+    kind: str,
+    *,
+    max_workers: int | None = None,
+    timeout_s: float | None = None,
+    ray_address: str | None = None,
+    num_cpus: float = 1,
+    num_gpus: float = 0,
+) -> InlineExecutor | LocalExecutor | RayExecutor:
+    """The executor named by ``--executor``.
+
+    Args:
+        kind: ``"local"``, ``"ray"`` or ``"inline"``.
+        max_workers: local workers (default: the number of cores).
+        timeout_s: wall-clock limit per candidate (local and Ray).
+        ray_address: cluster address for ``"ray"``.
+        num_cpus: CPUs per candidate for ``"ray"``.
+        num_gpus: GPUs per candidate for ``"ray"``.
+
+    Examples:
+        >>> make_executor("inline").name
+        'inline'
+    """
+    if kind == "local":
+        return LocalExecutor(max_workers, timeout_s=timeout_s)
+    if kind == "ray":
+        init = {"num_cpus": max_workers} if max_workers and not ray_address else {}
+        return RayExecutor(
+            ray_address, num_cpus=num_cpus, num_gpus=num_gpus, timeout_s=timeout_s, init_kwargs=init
+        )
+    if kind == "inline":
+        return InlineExecutor()
+    raise ValueError(f"unknown executor {kind!r}; use one of: local, ray, inline")
+
+
+def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | None = None) -> dict:
+    """Train one candidate (or the baseline) and return its result record as a dict.
+
+    The one task function of every executor: plain values in and out, so it crosses
+    a process or a Ray task unchanged. Never raises: any failure, including one in
+    an import, comes back as a result with ``status="failed"`` and the error text.
+
+    Args:
+        payload: ``task`` (id), ``task_files`` (task files to register first, for
+            custom tasks), ``checked`` (the fields of a
+            :class:`~lesr_torchrl.codegen.types.CheckedCode`, or ``None`` for the
+            baseline), ``config`` (fields of :class:`~lesr_torchrl.train.TrainConfig`),
+            ``reward_components`` (also compute the EUREKA-style statistics of each
+            reward component of the code, stored in
+            ``episode_stats["reward_components"]``).
+        progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
+            while training.
+
+    Examples:
+        >>> out = run_candidate({"task": "no-such-task", "checked": None, "config": {}})
+        >>> out["status"]
+        'failed'
+    """
+    from lesr_torchrl.results import CandidateResult
+
+    config_fields = dict(payload.get("config") or {})
+    try:
+        from lesr_torchrl.codegen.types import CheckedCode
+        from lesr_torchrl.tasks import get_task, load_task_file
+        from lesr_torchrl.train import TrainConfig, train
+
+        for path in payload.get("task_files") or ():
+            load_task_file(path, overwrite=True)
+        task = get_task(payload["task"])
+        checked = payload.get("checked")
+        code = CheckedCode(**_tupled(checked)) if checked else None
+        config = TrainConfig(**config_fields)
+        report = None
+        if progress is not None:
+
+            def report(step, total, steps_per_s, last_score) -> None:
+                progress({"steps": step, "total": total, "sps": steps_per_s, "score": last_score})
+
+        result = train(task, code, config, progress=report)
+        if payload.get("reward_components") and code is not None:
+            result.episode_stats["reward_components"] = _reward_components(task, code.code)
+        return result.to_dict()
+    except Exception:
+        return CandidateResult(
+            task=str(payload.get("task")),
+            algo=str(config_fields.get("algo", "")),
+            seed=int(config_fields.get("seed", 0) or 0),
+            status="failed",
+            error=traceback.format_exc(),
+        ).to_dict()
+
+
+def _reward_components(task, code: str) -> dict[str, Any]:
+    """EUREKA's feedback numbers: each reward component's statistics on the states
+    of a short random-policy rollout; an error text if the code fails on them."""
+    from lesr_torchrl.eureka import component_statistics
+    from lesr_torchrl.tasks import sample_source_states
+
+    try:
+        return component_statistics(code, sample_source_states(task, n=256, seed=0))
+    except Exception as err:  # the generated code's failure is feedback, not a crash
+        return {
+            "error": {
+                "mean": float("nan"),
+                "std": float("nan"),
+                "min": float("nan"),
+                "max": float("nan"),
+                "text": str(err),
+            }
+        }
+
+
+def _tupled(fields: dict[str, Any]) -> dict[str, Any]:
+    # JSON turns tuples into lists; CheckedCode is frozen with tuple fields.
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}

@@ -1,0 +1,439 @@
+"""The report of a run directory: ``report.md`` and PNG plots, in the paper's form.
+
+Everything is read back from the run directory (``config.json``, each candidate's
+``check.json`` and ``result.json``, ``best/``, ``final/``), so ``lesr report DIR``
+rebuilds the same report any time, also for a run that has not finished (missing
+parts are said to be missing).
+
+Files written into the run directory:
+
+- ``report.md``: the settings, the per-iteration table (candidate, status, score,
+  feature count, the least and most smooth Lipschitz dimensions), the best code,
+  and the final table (mean ± std over seeds, RPI for MuJoCo, PI for robotics);
+- ``learning_curves.png``: evaluation score vs steps, best pair vs baseline, mean ±
+  std over the final seeds;
+- ``lipschitz_best.png``: the best candidate's per-dimension Lipschitz constants;
+- ``best_per_iteration.png``: each iteration's best score and the best so far.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["collect_run", "final_table", "write_report"]
+
+_PLOTS = ("learning_curves.png", "lipschitz_best.png", "best_per_iteration.png")
+
+
+def _read(path: Path) -> Any:
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None
+
+
+def _num(x: Any, digits: int = 4) -> str:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return "n/a"
+    return f"{x:.{digits}g}" if math.isfinite(x) else "n/a"
+
+
+def _index(name: str) -> int:
+    return int(name.rsplit("_", 1)[1])
+
+
+def collect_run(run_dir: str | Path) -> dict[str, Any]:
+    """Everything the report shows, as plain values.
+
+    Args:
+        run_dir: a run directory written by ``lesr run``.
+
+    Returns:
+        ``{"config", "iterations": [[candidate dict, ...], ...], "best", "final",
+        "final_curves": {"best": [[(step, score), ...] per seed], "baseline": ...},
+        "offline"}``.
+
+    Examples:
+        >>> info = collect_run("runs/Swimmer-v5-20261214-101500")  # doctest: +SKIP
+        >>> len(info["iterations"])  # doctest: +SKIP
+        2
+    """
+    run_dir = Path(run_dir)
+    config = _read(run_dir / "config.json")
+    if config is None:
+        raise FileNotFoundError(f"{run_dir} holds no run (no config.json)")
+    iterations = []
+    for it_dir in sorted(run_dir.glob("iter_*"), key=lambda p: _index(p.name)):
+        cands = []
+        for c_dir in sorted(it_dir.glob("cand_*"), key=lambda p: _index(p.name)):
+            check = _read(c_dir / "check.json") or {}
+            result = _read(c_dir / "result.json")
+            checked = check.get("checked") or {}
+            cand = {
+                "iteration": _index(it_dir.name),
+                "sample": _index(c_dir.name),
+                "status": "invalid" if not check.get("accepted") else "not trained",
+                "score": float("nan"),
+                "n_features": checked.get("n_features"),
+                "attempts": check.get("attempts", 0),
+                "error": (check.get("reasons") or [""])[-1] if not check.get("accepted") else "",
+                "lipschitz": [],
+                "lipschitz_names": [],
+                "source_dim": checked.get("source_dim"),
+            }
+            if result is not None:
+                values = result.get("lipschitz") or []
+                src = result.get("lipschitz_source_dim") or cand["source_dim"] or 0
+                cand.update(
+                    status=result.get("status", "?"),
+                    score=result.get("score", float("nan")),
+                    error=result.get("error", ""),
+                    lipschitz=result.get("lipschitz") or [],
+                    lipschitz_names=_readable_names(
+                        result.get("lipschitz_names") or [],
+                        len(values),
+                        int(src),
+                        config["task"],
+                        checked.get("code", ""),
+                    ),
+                    source_dim=src,
+                    eval_curve=result.get("eval_curve") or [],
+                )
+            cands.append(cand)
+        iterations.append(cands)
+    best = _read(run_dir / "best" / "summary.json")
+    if best is not None and (run_dir / "best" / "code.py").exists():
+        best["code"] = (run_dir / "best" / "code.py").read_text(encoding="utf-8")
+        best["lipschitz_names"] = _readable_names(
+            best.get("lipschitz_names") or [],
+            len(best.get("lipschitz") or []),
+            int(best.get("source_dim") or 0),
+            config["task"],
+            best["code"],
+        )
+    final = _read(run_dir / "final" / "summary.json")
+    curves: dict[str, list[list[tuple[int, float]]]] = {"best": [], "baseline": []}
+    for arm in curves:
+        for seed in config.get("seeds", []):
+            result = _read(run_dir / "final" / f"{arm}_seed{seed}" / "result.json")
+            if result and result.get("eval_curve"):
+                curves[arm].append([(int(s), float(v)) for s, v in result["eval_curve"]])
+    llm = str(config.get("llm") or "")
+    return {
+        "config": config,
+        "iterations": iterations,
+        "best": best,
+        "final": final,
+        "final_curves": curves,
+        "offline": llm == "offline" or llm.startswith("offline"),
+    }
+
+
+def _readable_names(
+    names: list[str], n: int, source_dim: int, task_id: str, code: str
+) -> list[str]:
+    """Generic monitor names (``s_3``, ``feature_2``) replaced by the task's dimension
+    names and the feature names an answer declares, where known."""
+    import re
+
+    try:
+        from lesr_torchrl.tasks import get_task
+
+        dims = [d.name for d in get_task(task_id).dims]
+    except Exception:  # an unregistered custom task: keep the names as they are
+        dims = []
+    try:
+        from lesr_torchrl.llm.offline import features_in_code
+
+        features = features_in_code(code or "")
+    except Exception:  # no declared names
+        features = []
+    out = []
+    for i in range(n):
+        name = names[i] if i < len(names) else ""
+        if i < source_dim and i < len(dims) and (not name or re.fullmatch(r"s_?\d+", name)):
+            name = dims[i]
+        elif i >= source_dim and (not name or re.fullmatch(r"feature_?\d+", name)):
+            j = i - source_dim
+            name = features[j] if j < len(features) else f"updated_s[{i}]"
+        out.append(name or f"dim {i}")
+    return out
+
+
+def _lipschitz_extremes(cand: dict[str, Any]) -> tuple[str, str]:
+    """(worst, best): the dims with the largest and the smallest constant."""
+    values = [float(v) for v in cand.get("lipschitz") or []]
+    finite = [(v, i) for i, v in enumerate(values) if math.isfinite(v)]
+    if not finite:
+        return "n/a", "n/a"
+    names = cand.get("lipschitz_names") or []
+
+    def label(i: int) -> str:
+        name = names[i] if i < len(names) else f"dim {i}"
+        return f"{name} ({_num(values[i], 3)})"
+
+    return label(max(finite)[1]), label(min(finite)[1])
+
+
+def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> str:
+    """The final table in the paper's form (Table 1): baseline, ours, improvement.
+
+    Args:
+        final: ``final/summary.json`` of a run.
+        method_name: the column title of the searched pair.
+
+    Examples:
+        >>> final = {"task": "Swimmer-v5", "metric": "return", "improvement_name": "RPI",
+        ...          "algo": "td3", "improvement": 50.0,
+        ...          "baseline": {"mean": 40.0, "std": 2.0}, "best": {"mean": 60.0, "std": 4.0}}
+        >>> print(final_table(final))
+        | Environment | TD3 | LESR(Ours) | RPI |
+        |---|---|---|---|
+        | Swimmer-v5 | 40.00 ± 2.00 | 60.00 ± 4.00 | +50.0% |
+    """
+    name = final.get("improvement_name", "RPI")
+    base_name = str(final.get("algo", "td3")).upper()
+
+    def cell(arm: dict[str, Any] | None) -> str:
+        if not arm or not math.isfinite(float(arm.get("mean", float("nan")))):
+            return "n/a"
+        return f"{arm['mean']:.2f} ± {arm['std']:.2f}"
+
+    imp = final.get("improvement", float("nan"))
+    if imp is None or not math.isfinite(float(imp)):
+        imp_text = "n/a"
+    elif name == "PI":
+        imp_text = f"{imp:+.1f} pp"
+    else:
+        imp_text = f"{imp:+.1f}%"
+    rows = [
+        f"| Environment | {base_name} | {method_name} | {name} |",
+        "|---|---|---|---|",
+        f"| {final.get('task', '?')} | {cell(final.get('baseline'))} | "
+        f"{cell(final.get('best'))} | {imp_text} |",
+    ]
+    return "\n".join(rows)
+
+
+def _markdown(info: dict[str, Any], plots: list[str]) -> str:
+    cfg = info["config"]
+    method = cfg.get("method", "lesr")
+    lines = [
+        f"# {'EUREKA-style baseline' if method == 'eureka' else 'LESR'} run: {cfg['task']}",
+        "",
+    ]
+    if info["offline"]:
+        lines += [
+            "> **No LLM was used.** The candidates were written by the offline proposer, "
+            "a deterministic stand-in that builds features from the task's dimension "
+            "tags; the numbers show the pipeline working, not what an LLM would find.",
+            "",
+        ]
+    k, i = (
+        (cfg.get("no_feedback_samples"), 1)
+        if cfg.get("no_feedback")
+        else (cfg.get("samples"), cfg.get("iterations"))
+    )
+    lines += [
+        "## Settings",
+        "",
+        "| setting | value |",
+        "|---|---|",
+        f"| LLM | `{cfg.get('llm')}` {cfg.get('llm_options') or ''} |",
+        f"| preset | {cfg.get('preset')} |",
+        f"| samples K × iterations I | {k} × {i} |",
+        f"| N_small (search steps) | {cfg.get('n_small')} |",
+        f"| N (final steps) | {cfg.get('n_final')} |",
+        f"| final seeds | {', '.join(str(s) for s in cfg.get('seeds', []))} |",
+        f"| algorithm | {cfg.get('algo')} |",
+        f"| feedback | {cfg.get('feedback')}{' (no feedback)' if cfg.get('no_feedback') else ''} |",
+        f"| mode | {cfg.get('mode')} |",
+        f"| intrinsic weight w | {cfg.get('intrinsic_weight') or 'task default'} |",
+        f"| executor | {cfg.get('executor')} |",
+        "",
+        "## Iterations",
+        "",
+    ]
+    best = info["best"] or {}
+    for it, cands in enumerate(info["iterations"]):
+        lines += [
+            f"### Iteration {it}",
+            "",
+            "| candidate | status | score | features | worst Lipschitz dim | best Lipschitz dim |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in cands:
+            worst, smooth = _lipschitz_extremes(c)
+            mark = (
+                " **(best)**"
+                if best.get("found")
+                and (best.get("iteration"), best.get("sample")) == (c["iteration"], c["sample"])
+                else ""
+            )
+            feats = "" if c.get("n_features") is None else str(c["n_features"])
+            lines.append(
+                f"| {c['sample']}{mark} | {c['status']} | {_num(c['score'])} | {feats} | "
+                f"{worst} | {smooth} |"
+            )
+        failed = [c for c in cands if c["status"] not in ("ok", "not trained") and c["error"]]
+        for c in failed:
+            first = str(c["error"]).strip().splitlines()
+            lines.append(f"\n- candidate {c['sample']}: {first[-1] if first else ''}")
+        lines.append("")
+    lines += ["## Best candidate", ""]
+    if best.get("found"):
+        lines += [
+            f"Iteration {best['iteration']}, sample {best['sample']}: score "
+            f"{_num(best['score'])}, {best.get('n_features')} extra features.",
+            "",
+            "```python",
+            str(best.get("code", "")).rstrip(),
+            "```",
+            "",
+        ]
+    elif info["best"] is not None:
+        lines += [f"No best candidate: {best.get('reason', 'none trained successfully')}.", ""]
+    else:
+        lines += ["The search has not finished yet.", ""]
+    lines += ["## Final evaluation", ""]
+    final = info["final"]
+    if final:
+        name = "EUREKA" if method == "eureka" else "LESR(Ours)"
+        lines += [
+            final_table(final, method_name=name),
+            "",
+            f"Mean ± std (population std) over seeds {final.get('seeds')}, "
+            f"{final.get('n_final')} training steps each; score: "
+            + (
+                "success rate; PI = (ours - baseline) × 100, in percentage points."
+                if final.get("metric") == "success"
+                else "mean episode return; RPI = (ours - baseline) / |baseline| × 100."
+            ),
+            "",
+            "| arm | per-seed scores | statuses |",
+            "|---|---|---|",
+        ]
+        for arm in ("baseline", "best"):
+            a = final.get(arm)
+            if a:
+                scores = ", ".join(_num(s) for s in a["scores"])
+                lines.append(f"| {arm} | {scores} | {', '.join(a['statuses'])} |")
+        lines.append("")
+    else:
+        lines += ["The final evaluation has not finished yet.", ""]
+    if plots:
+        lines += ["## Plots", ""]
+        lines += [f"![{p}]({p})" for p in plots]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _mean_std_curve(curves: list[list[tuple[int, float]]]):
+    import numpy as np
+
+    steps = sorted({s for c in curves for s, _ in c})
+    mean, std = [], []
+    for step in steps:
+        vals = [v for c in curves for s, v in c if s == step and math.isfinite(v)]
+        mean.append(np.mean(vals) if vals else np.nan)
+        std.append(np.std(vals) if vals else np.nan)
+    return np.asarray(steps), np.asarray(mean), np.asarray(std)
+
+
+def _plots(run_dir: Path, info: dict[str, Any]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    written = []
+    task = info["config"]["task"]
+    curves = info["final_curves"]
+    if curves["best"] or curves["baseline"]:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        labels = {"baseline": str(info["config"].get("algo", "td3")).upper(), "best": "LESR best"}
+        for arm, color in (("baseline", "tab:gray"), ("best", "tab:blue")):
+            if curves[arm]:
+                steps, mean, std = _mean_std_curve(curves[arm])
+                ax.plot(steps, mean, color=color, label=f"{labels[arm]} ({len(curves[arm])} seeds)")
+                ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.25)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(
+            "success rate" if (info["final"] or {}).get("metric") == "success" else "return"
+        )
+        ax.set_title(f"{task}: final evaluation (mean ± std)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(run_dir / "learning_curves.png", dpi=100)
+        plt.close(fig)
+        written.append("learning_curves.png")
+    best = info["best"] or {}
+    if best.get("found") and best.get("lipschitz"):
+        values = [float(v) for v in best["lipschitz"]]
+        names = best.get("lipschitz_names") or [f"dim {i}" for i in range(len(values))]
+        d = int(best.get("source_dim") or len(values))
+        fig, ax = plt.subplots(figsize=(max(6, 0.35 * len(values)), 4))
+        colors = ["tab:gray" if i < d else "tab:orange" for i in range(len(values))]
+        ax.bar(range(len(values)), values, color=colors)
+        ax.set_xticks(range(len(values)), names[: len(values)], rotation=70, fontsize=7)
+        ax.set_ylabel("Lipschitz constant with the reward")
+        ax.set_title(f"{task}: best candidate (gray: source dims, orange: extra features)")
+        fig.tight_layout()
+        fig.savefig(run_dir / "lipschitz_best.png", dpi=100)
+        plt.close(fig)
+        written.append("lipschitz_best.png")
+    per_it = []
+    for cands in info["iterations"]:
+        scores = [
+            float(c["score"])
+            for c in cands
+            if c["status"] == "ok" and math.isfinite(float(c["score"]))
+        ]
+        per_it.append(max(scores) if scores else float("nan"))
+    if any(math.isfinite(s) for s in per_it):
+        running, so_far = [], -math.inf
+        for s in per_it:
+            so_far = max(so_far, s) if math.isfinite(s) else so_far
+            running.append(so_far if math.isfinite(so_far) else float("nan"))
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        xs = list(range(len(per_it)))
+        ax.plot(xs, per_it, "o-", label="best of the iteration")
+        ax.plot(xs, running, "s--", label="best so far")
+        ax.set_xticks(xs)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("candidate score (N_small steps)")
+        ax.set_title(f"{task}: search progress")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(run_dir / "best_per_iteration.png", dpi=100)
+        plt.close(fig)
+        written.append("best_per_iteration.png")
+    return written
+
+
+def write_report(run_dir: str | Path, *, plots: bool = True) -> Path:
+    """Write ``report.md`` (and the PNG plots) into a run directory.
+
+    Args:
+        run_dir: the run directory.
+        plots: also draw the PNGs.
+
+    Returns:
+        The path of ``report.md``.
+
+    Examples:
+        >>> write_report("runs/Swimmer-v5-20261214-101500")  # doctest: +SKIP
+        PosixPath('runs/Swimmer-v5-20261214-101500/report.md')
+    """
+    import os
+
+    run_dir = Path(run_dir)
+    info = collect_run(run_dir)
+    written = _plots(run_dir, info) if plots else [p for p in _PLOTS if (run_dir / p).exists()]
+    path = run_dir / "report.md"
+    tmp = run_dir / f".report.md.tmp{os.getpid()}"
+    tmp.write_text(_markdown(info, written), encoding="utf-8")
+    os.replace(tmp, path)
+    return path
