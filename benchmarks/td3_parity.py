@@ -1,0 +1,120 @@
+"""TD3 learning parity: our TorchRL loop against the plain PyTorch + gymnasium loop.
+
+Both train on HalfCheetah-v5 with Fujimoto's defaults (25k random steps, then one
+update per step) and are evaluated every 5k steps with the deterministic policy
+over 10 episodes on an env seeded ``seed + 100``. The plain loop is the one of
+``td3_throughput.py``. Ours should land within the seeds' spread of the plain loop.
+
+    python benchmarks/td3_parity.py --json benchmarks/results/td3_parity.json   # 50k steps, 2 seeds
+    python benchmarks/td3_parity.py --quick                                     # a few minutes
+    python benchmarks/td3_parity.py --seeds 0 --json s0.json &   # seeds in parallel, then
+    python benchmarks/td3_parity.py --seeds 1 --json s1.json; python benchmarks/td3_parity.py --merge s0.json s1.json
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import fmt, markdown_table, parser, write_json  # noqa: E402
+from td3_throughput import ours_td3, plain_td3  # noqa: E402
+
+__all__: list[str] = []
+
+
+def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
+    """Table, spread check and JSON figures from ``runs[loop][seed] = {eval_curve, ...}``."""
+    seeds = sorted(set(runs["plain"]) & set(runs["ours"]))
+    finals = {k: [runs[k][s]["eval_curve"][-1][1] for s in seeds] for k in ("plain", "ours")}
+    rows = []
+    for k, v in finals.items():
+        std = statistics.pstdev(v) if len(v) > 1 else 0.0
+        rows.append(
+            [k, " / ".join(fmt(x, 4) for x in v), f"{fmt(statistics.fmean(v), 4)} ± {fmt(std)}"]
+        )
+    print()
+    print(
+        f"HalfCheetah-v5, {meta['steps']} steps ({meta['random_steps']} random), "
+        f"seeds {seeds}, eval return at the end:"
+    )
+    print(markdown_table(["loop", "per seed", "mean ± std"], rows))
+    lo, hi = min(finals["plain"]), max(finals["plain"])
+    mean_ours = statistics.fmean(finals["ours"])
+    overlap = min(finals["ours"]) <= hi and max(finals["ours"]) >= lo
+    within = lo <= mean_ours <= hi
+    print(
+        f"\nours mean {mean_ours:.1f} vs plain range [{lo:.1f}, {hi:.1f}]: "
+        f"{'within' if within else 'outside'}; seed ranges {'overlap' if overlap else 'disjoint'}"
+    )
+    return {
+        **meta,
+        "seeds": seeds,
+        "runs": {k: {str(s): runs[k][s] for s in runs[k]} for k in runs},
+        "final": finals,
+        "ours_mean_within_plain_range": bool(within),
+        "ranges_overlap": bool(overlap),
+    }
+
+
+def main(argv=None) -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=None, help="env steps per run (full: 50000)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        help="summarise the --json files of runs made separately (e.g. one per seed)",
+    )
+    args = p.parse_args(argv)
+    if args.merge:
+        runs: dict[str, dict[int, dict]] = {"plain": {}, "ours": {}}
+        meta = {}
+        for path in args.merge:
+            data = json.loads(Path(path).read_text())
+            meta = {
+                k: data[k] for k in ("env", "steps", "random_steps", "eval_every", "eval_episodes")
+            }
+            for k in runs:
+                runs[k].update({int(s): v for s, v in data["runs"].get(k, {}).items()})
+        write_json(args.json, _summary(runs, meta))
+        return 0
+    torch.set_num_threads(1)
+    if args.quick:
+        steps, random_steps, eval_every, episodes = args.steps or 3000, 1000, 1000, 2
+    else:
+        steps, random_steps, eval_every, episodes = args.steps or 50_000, 25_000, 5000, 10
+    meta = {
+        "env": "HalfCheetah-v5",
+        "steps": steps,
+        "random_steps": random_steps,
+        "eval_every": eval_every,
+        "eval_episodes": episodes,
+    }
+    runs = {"plain": {}, "ours": {}}
+    for seed in args.seeds:  # interleaved, so that machine load hits both alike
+        for name, fn in (("plain", plain_td3), ("ours", ours_td3)):
+            t0 = time.perf_counter()
+            out = fn(
+                steps=steps,
+                random_steps=random_steps,
+                seed=seed,
+                eval_every=eval_every,
+                eval_episodes=episodes,
+            )
+            out["wall_s"] = time.perf_counter() - t0
+            runs[name][seed] = out
+            curve = [round(v, 1) for _, v in out["eval_curve"]]
+            print(f"{name} seed {seed}: eval curve {curve} ({out['wall_s']:.0f} s)", flush=True)
+    write_json(args.json, _summary(runs, meta))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,738 @@
+"""One candidate's training run: env + LESR transforms, collector, replay buffer, stock
+TorchRL loss, evaluation, Lipschitz monitor -> a :class:`CandidateResult`.
+
+The loop reads as the algorithm (Fujimoto's ``main.py`` for TD3): collect, store,
+update, evaluate. Baseline and LESR runs share it: ``code=None`` trains the plain
+baseline (``mode="baseline"``), whose ``"joint_state"`` is the source state.
+
+Episode ends: a time limit truncates (the critic bootstraps from the next state), a
+termination does not bootstrap; torchrl's losses read ``("next", "terminated")``
+for that. Robotics tasks terminate at the first success (the task's rule), and the
+successful episodes are counted.
+
+Evaluation: every ``eval_every`` env steps (and once at the end) the deterministic
+policy plays ``eval_episodes`` episodes (10; 50 for success-rate tasks) on a
+separate env seeded ``seed + eval_seed_offset``; a MuJoCo score is the mean
+extrinsic return, a robotics score the success rate. The run's ``score`` is the
+mean of the last ``score_last`` evaluations.
+
+Examples:
+    >>> from lesr_torchrl.train import TrainConfig, train
+    >>> cfg = TrainConfig(steps=300, random_steps=100, eval_every=150, eval_episodes=1)
+    >>> result = train("Swimmer-v5", None, cfg)  # doctest: +SKIP
+    >>> result.status, len(result.eval_curve)  # doctest: +SKIP
+    ('ok', 2)
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import logging
+import math
+import os
+import random
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from lesr_torchrl.codegen.types import CheckedCode
+from lesr_torchrl.results import CandidateResult
+from lesr_torchrl.tasks.base import Task
+
+__all__ = ["ProgressFn", "TrainConfig", "save_result", "train"]
+
+_log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[int, int, float, float], None]
+"""``progress(step, total_steps, steps_per_s, last_score)``; ``last_score`` is nan
+before the first evaluation."""
+
+# Per-algorithm defaults where the references differ (None in TrainConfig = these).
+_ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
+    # sfujim/TD3 main.py / TD3.py
+    "td3": {"batch_size": 256, "hidden": (256, 256), "lr": 3e-4, "random_steps": 25_000},
+    # Lizhi-sjtu/DRL-code-pytorch 5.SAC: batch 256, hidden 256, lr 3e-4, 25e3 random steps
+    "sac": {"batch_size": 256, "hidden": (256, 256), "lr": 3e-4, "random_steps": 25_000},
+    # Lizhi-sjtu/DRL-code-pytorch 4.PPO-continuous: batch_size 2048 (rollout), hidden 64
+    "ppo": {"batch_size": 2048, "hidden": (64, 64), "lr": 3e-4, "random_steps": 0},
+}
+
+
+@dataclass
+class TrainConfig:
+    """Every hyperparameter of a training run, with where its default comes from.
+
+    ``None`` means "the algorithm's reference default" (see ``_ALGO_DEFAULTS``).
+
+    Args:
+        algo: ``"td3"`` (the paper's algorithm), ``"sac"`` or ``"ppo"`` (transfer runs).
+        steps: env steps of training (Fujimoto ``max_timesteps`` 1e6; paper N = 1e6).
+        seed: seeds torch, numpy, the env (and ``seed + eval_seed_offset`` the eval env).
+        mode: the LESR chain's mode (``lesr``, ``no_intrinsic``, ``no_state``, ...);
+            forced to ``"baseline"`` when no code is given.
+        intrinsic_weight: ``w`` of ``r + w * r_i``; ``None``: the task's (paper: 0.02
+            MuJoCo, 0.2 robotics).
+        random_steps: uniform-random steps before learning (Fujimoto
+            ``start_timesteps`` 25e3; Lizhi SAC ``random_steps`` 25e3; PPO: 0).
+        batch_size: TD3/SAC minibatch (Fujimoto 256, Lizhi SAC 256); PPO: transitions
+            per policy update (Lizhi PPO ``batch_size`` 2048).
+        buffer_size: replay capacity (Fujimoto ``ReplayBuffer`` ``max_size`` 1e6).
+        hidden: hidden layer sizes (TD3/SAC 256-256; PPO 64-64).
+        lr: Adam learning rate of every network (Fujimoto 3e-4; Lizhi SAC/PPO 3e-4).
+        gamma: discount (Fujimoto ``discount`` 0.99; Lizhi 0.99).
+        tau: Polyak coefficient of the targets (Fujimoto 0.005; Lizhi SAC 0.005).
+        policy_noise: TD3 target smoothing noise std (Fujimoto 0.2, times max_action).
+        noise_clip: TD3 target noise clip (Fujimoto 0.5, times max_action).
+        expl_noise: TD3 exploration noise std (Fujimoto 0.1, times max_action).
+        policy_delay: TD3 critic updates per actor update (Fujimoto ``policy_freq`` 2).
+        loss: TD3 loss implementation: ``"fast"`` (:class:`FastTD3Loss`, tested equal
+            to the stock module) or ``"stock"`` (torchrl's ``TD3Loss`` unchanged).
+        frames_per_batch: env steps per collector batch for TD3/SAC; each batch is
+            followed by as many updates as it has steps, so the update ratio stays
+            Fujimoto's one update per env step while the acting policy lags the
+            learner by at most ``frames_per_batch - 1`` updates. 1 is Fujimoto's loop
+            exactly; 50 (our default) amortises the collector's per-batch cost (about
+            2 ms per batch here: on HalfCheetah-v5 the loop ran at ~0.75x the plain
+            loop's steps/s with 1 and ~1.0x with 50, same update code).
+        ppo_minibatch: PPO minibatch (Lizhi ``mini_batch_size`` 64).
+        ppo_epochs: PPO epochs per batch (Lizhi ``K_epochs`` 10).
+        gae_lambda: PPO GAE lambda (Lizhi ``lamda`` 0.95).
+        clip_epsilon: PPO ratio clip (Lizhi ``epsilon`` 0.2).
+        entropy_coef: PPO entropy bonus (Lizhi ``entropy_coef`` 0.01).
+        max_grad_norm: PPO gradient clipping (Lizhi ``use_grad_clip``: 0.5).
+        lr_decay: PPO linear learning-rate decay to 0 (Lizhi ``use_lr_decay``).
+        eval_every: env steps between evaluations (Fujimoto ``eval_freq`` 5e3).
+        eval_episodes: episodes per evaluation; ``None``: 10 (Fujimoto
+            ``eval_episodes``) for return tasks, 50 for success-rate tasks.
+        eval_seed_offset: the eval env's seed is ``seed + eval_seed_offset``
+            (Fujimoto ``eval_env.seed(seed + 100)``).
+        score_last: the score is the mean of the last ``score_last`` evaluations
+            (our choice: 5, i.e. the last 25k steps at the default ``eval_every``).
+        time_limit_s: wall-clock limit of the run; past it the run stops with status
+            ``"timeout"`` and its partial result. ``None``: no limit.
+        num_threads: torch threads (1: one worker per core).
+        lipschitz_mode: the monitor's mode (``"reward"``, ``"return"`` or ``"spectral"``).
+        log_dir: where torchrl's logger writes the curves; ``None``: no logger.
+        logger: ``"csv"`` (default), ``"tensorboard"`` or ``"wandb"`` (their packages
+            must be installed), ``"none"``.
+        log_every: env steps between training-scalar log lines.
+        raise_errors: re-raise unexpected exceptions instead of returning status
+            ``"failed"`` (for debugging; a candidate's own failure never raises).
+
+    Examples:
+        >>> from lesr_torchrl.tasks import get_task
+        >>> cfg = TrainConfig(algo="sac", steps=50_000).resolved(get_task("FetchPush"))
+        >>> cfg.batch_size, cfg.random_steps, cfg.eval_episodes, cfg.intrinsic_weight
+        (256, 25000, 50, 0.2)
+    """
+
+    algo: Literal["td3", "sac", "ppo"] = "td3"
+    steps: int = 1_000_000
+    seed: int = 0
+    mode: str = "lesr"
+    intrinsic_weight: float | None = None
+    random_steps: int | None = None
+    batch_size: int | None = None
+    buffer_size: int = 1_000_000
+    hidden: tuple[int, ...] | None = None
+    lr: float | None = None
+    gamma: float = 0.99
+    tau: float = 0.005
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    expl_noise: float = 0.1
+    policy_delay: int = 2
+    loss: Literal["fast", "stock"] = "fast"
+    frames_per_batch: int = 50
+    ppo_minibatch: int = 64
+    ppo_epochs: int = 10
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.01
+    max_grad_norm: float = 0.5
+    lr_decay: bool = True
+    eval_every: int = 5_000
+    eval_episodes: int | None = None
+    eval_seed_offset: int = 100
+    score_last: int = 5
+    time_limit_s: float | None = None
+    num_threads: int = 1
+    lipschitz_mode: str = "reward"
+    log_dir: str | None = None
+    logger: Literal["csv", "tensorboard", "wandb", "none"] = "csv"
+    log_every: int = 1_000
+    raise_errors: bool = False
+
+    def resolved(self, task: Task) -> TrainConfig:
+        """A copy with every ``None`` default filled in for ``task`` and ``algo``."""
+        if self.algo not in _ALGO_DEFAULTS:
+            raise ValueError(f"algo must be one of {sorted(_ALGO_DEFAULTS)}, got {self.algo!r}")
+        d = _ALGO_DEFAULTS[self.algo]
+        return dataclasses.replace(
+            self,
+            random_steps=d["random_steps"] if self.random_steps is None else self.random_steps,
+            batch_size=d["batch_size"] if self.batch_size is None else self.batch_size,
+            hidden=tuple(d["hidden"] if self.hidden is None else self.hidden),
+            lr=d["lr"] if self.lr is None else self.lr,
+            intrinsic_weight=(
+                task.intrinsic_weight if self.intrinsic_weight is None else self.intrinsic_weight
+            ),
+            eval_episodes=(
+                (50 if task.metric == "success" else 10)
+                if self.eval_episodes is None
+                else self.eval_episodes
+            ),
+        )
+
+
+class _Diverged(Exception):
+    def __init__(self, step: int, what: str):
+        super().__init__(f"non-finite {what} at step {step}")
+        self.step = step
+
+
+class _TimedOut(Exception):
+    pass
+
+
+def train(
+    task: Task | str,
+    code: CheckedCode | str | None,
+    config: TrainConfig | None = None,
+    *,
+    progress: ProgressFn | None = None,
+) -> CandidateResult:
+    """Train one pair of functions (or the baseline) and return its result record.
+
+    Never raises for the candidate's own failure: a pair rejected by the checker gives
+    status ``"invalid"``, a function that breaks during training ``"failed"`` (with
+    the error text), non-finite losses ``"diverged"`` (with the step), the wall-clock
+    limit ``"timeout"`` (partial result kept).
+
+    Args:
+        task: a task or its registry id.
+        code: a :class:`CheckedCode`, module source (checked here with
+            ``check_code``), or ``None`` for the baseline.
+        config: the hyperparameters (defaults: the references').
+        progress: called after each collector batch with
+            ``(step, total_steps, steps_per_s, last_score)``.
+
+    Examples:
+        >>> cfg = TrainConfig(steps=300, random_steps=100, eval_every=150, eval_episodes=1)
+        >>> train("Swimmer-v5", None, cfg).status  # doctest: +SKIP
+        'ok'
+    """
+    import torch
+
+    from lesr_torchrl.tasks import get_task
+
+    if isinstance(task, str):
+        task = get_task(task)
+    config = (config or TrainConfig()).resolved(task)
+    result = CandidateResult(
+        task=task.id,
+        algo=config.algo,
+        seed=config.seed,
+        config=_config_dict(config),
+    )
+    start = time.monotonic()
+    if isinstance(code, str):
+        from lesr_torchrl.codegen import check_code
+
+        verdict = check_code(code, task)
+        if not verdict.accepted:
+            result.status = "invalid"
+            result.error = f"{verdict.stage}: {verdict.reason}"
+            return result
+        code = verdict.checked
+    if code is None:
+        config = dataclasses.replace(config, mode="baseline")
+        result.config["mode"] = "baseline"
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.num_threads)
+    run = _Run(task, code, config, result, start, progress)
+    try:
+        run.execute()
+    except _Diverged as err:
+        result.status = "diverged"
+        result.diverged_step = err.step
+        result.error = str(err)
+    except _TimedOut:
+        result.status = "timeout"
+        result.error = f"wall-clock limit of {config.time_limit_s} s reached"
+    except Exception as err:  # the candidate's failure, reported not raised
+        from lesr_torchrl.transforms import CandidateFunctionError
+
+        if config.raise_errors and not isinstance(err, CandidateFunctionError):
+            raise
+        result.status = "failed"
+        result.error = (
+            str(err)
+            if isinstance(err, CandidateFunctionError)
+            else "".join(traceback.format_exception(err)).strip()
+        )
+        if not isinstance(err, CandidateFunctionError):
+            _log.error("training %s failed:\n%s", task.id, result.error)
+    finally:
+        torch.set_num_threads(threads)
+        run.finish()
+        result.wall_time_s = time.monotonic() - start
+    return result
+
+
+class _Run:
+    """State of one run, so that a partial result survives any way the loop ends."""
+
+    def __init__(self, task, code, config: TrainConfig, result, start, progress):
+        self.task, self.code, self.cfg, self.result = task, code, config, result
+        self.start, self.progress_fn = start, progress
+        self.env = self.eval_env = self.collector = self.monitor = self.logger = None
+        self.parts = None
+        self.frames = 0
+        self.last_score = float("nan")
+        self.train_ext: list[float] = []
+        self.train_int: list[float] = []
+        self.train_success: list[float] = []
+        self.nonfinite_losses = 0
+        self._ep_success = None
+
+    # -- setup -------------------------------------------------------------------
+    def _build(self) -> None:
+        import numpy as np
+        import torch
+
+        from lesr_torchrl.transforms import make_env, policy_key
+
+        cfg = self.cfg
+        torch.manual_seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        random.seed(cfg.seed)
+        kwargs = dict(mode=cfg.mode, intrinsic_weight=cfg.intrinsic_weight)
+        self.env = make_env(self.task, self.code, seed=cfg.seed, **kwargs)
+        self.eval_env = make_env(
+            self.task, self.code, seed=cfg.seed + cfg.eval_seed_offset, **kwargs
+        )
+        self.key = policy_key(cfg.mode)
+        obs_dim = self.env.observation_spec[self.key].shape[-1]
+        action_spec = self.env.action_spec
+        if cfg.algo == "td3":
+            from lesr_torchrl.objectives import make_td3
+
+            self.parts = make_td3(
+                obs_dim,
+                action_spec,
+                obs_key=self.key,
+                hidden=cfg.hidden,
+                actor_lr=cfg.lr,
+                critic_lr=cfg.lr,
+                gamma=cfg.gamma,
+                tau=cfg.tau,
+                policy_noise=cfg.policy_noise,
+                noise_clip=cfg.noise_clip,
+                expl_noise=cfg.expl_noise,
+                policy_delay=cfg.policy_delay,
+                loss=cfg.loss,
+            )
+            self.collect_policy = self.parts.exploration_policy
+        elif cfg.algo == "sac":
+            from lesr_torchrl.objectives import make_sac
+
+            self.parts = make_sac(
+                obs_dim,
+                action_spec,
+                obs_key=self.key,
+                hidden=cfg.hidden,
+                lr=cfg.lr,
+                gamma=cfg.gamma,
+                tau=cfg.tau,
+            )
+            self.collect_policy = self.parts.actor
+        else:
+            from torchrl.envs.transforms import ClipTransform
+
+            from lesr_torchrl.objectives import make_ppo
+            from lesr_torchrl.objectives._nets import action_bounds
+
+            self.parts = make_ppo(
+                obs_dim,
+                action_spec,
+                obs_key=self.key,
+                hidden=cfg.hidden,
+                lr=cfg.lr,
+                gamma=cfg.gamma,
+                lmbda=cfg.gae_lambda,
+                clip_epsilon=cfg.clip_epsilon,
+                entropy_coef=cfg.entropy_coef,
+                epochs=cfg.ppo_epochs,
+                minibatch_size=cfg.ppo_minibatch,
+                max_grad_norm=cfg.max_grad_norm,
+            )
+            low, high = action_bounds(action_spec)
+            # the Gaussian sample is clipped for the env only; the loss sees the sample
+            if bool((low == low[0]).all() and (high == high[0]).all()):
+                self.env.append_transform(
+                    ClipTransform(
+                        in_keys_inv=["action"],
+                        out_keys_inv=["action"],
+                        low=float(low[0]),
+                        high=float(high[0]),
+                    )
+                )
+            else:  # ClipTransform takes scalar bounds only
+                _log.warning("non-uniform action bounds: PPO actions go to the env unclipped")
+            self.collect_policy = self.parts.actor
+        self._build_logger()
+
+    def _build_logger(self) -> None:
+        cfg = self.cfg
+        if cfg.log_dir is None or cfg.logger == "none":
+            return
+        import importlib.util
+
+        from torchrl.record.loggers import get_logger
+
+        package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(cfg.logger)
+        if package and importlib.util.find_spec(package) is None:
+            raise ValueError(
+                f"logger {cfg.logger!r} needs the {package!r} package, which is not installed; "
+                "install it or use logger='csv'"
+            )
+        self.logger = get_logger(cfg.logger, logger_name=str(cfg.log_dir), experiment_name="logs")
+
+    def _monitor(self, collector) -> None:
+        from lesr_torchrl.monitor import LipschitzMonitor
+
+        # The task's own dim names, so the feedback the LLM reads says "torso_angle", not "s_0".
+        self.monitor = LipschitzMonitor(
+            mode=self.cfg.lipschitz_mode,
+            gamma=self.cfg.gamma,
+            names=[dim.name for dim in self.task.dims],
+        )
+        self.monitor.attach(collector)
+
+    # -- the loop ----------------------------------------------------------------
+    def execute(self) -> None:
+        self._build()
+        if self.cfg.algo == "ppo":
+            self._on_policy()
+        else:
+            self._off_policy()
+        if self.frames and (
+            not self.result.eval_curve or self.result.eval_curve[-1][0] != self.frames
+        ):
+            self._evaluate()
+            self._report()
+
+    def _off_policy(self) -> None:
+        from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+        cfg, parts = self.cfg, self.parts
+        fpb = _batch_frames(cfg)
+        random_frames = cfg.random_steps
+        collector = _make_collector(self.env, self.collect_policy, fpb, cfg.steps, random_frames)
+        self.collector = collector
+        self._monitor(collector)
+        rb = ReplayBuffer(
+            storage=LazyTensorStorage(min(cfg.buffer_size, cfg.steps)), batch_size=cfg.batch_size
+        )
+        keys = [self.key, "action"]
+        next_keys = [self.key, "reward", "terminated", "done"]
+        # TD3's fast path samples plain tensors; SAC and loss="stock" use rb.sample()
+        direct = cfg.algo == "td3" and cfg.loss == "fast"
+        sample_fn = _DirectSampler(rb, cfg.batch_size, self.key) if direct else rb.sample
+        updates = 0
+        next_eval = cfg.eval_every
+        q_sum, q_n = 0.0, 0
+        for batch in collector:
+            batch = batch.reshape(-1)
+            self._episode_stats(batch)
+            rb.extend(batch.select(*keys, *[("next", k) for k in next_keys]))
+            self.frames += batch.numel()
+            target_updates = max(0, self.frames - cfg.random_steps)
+            while updates < target_updates:
+                sample = sample_fn()
+                updates += 1
+                # Fujimoto's total_it % policy_freq == 0; SAC updates its actor every time
+                actor = cfg.algo != "td3" or updates % parts.policy_delay == 0
+                if direct:
+                    q, a = parts.update_tensors(*sample, update_actor=actor)
+                elif cfg.algo == "td3":
+                    q, a = parts.update(sample, update_actor=actor)
+                else:
+                    q, a = parts.update(sample)
+                if not math.isfinite(q) or (actor and not math.isfinite(a)):
+                    self.nonfinite_losses += 1
+                    # update k runs at env step random_steps + k (one update per step)
+                    step = cfg.random_steps + updates
+                    raise _Diverged(step, f"loss (critic {q!r}, actor {a!r})")
+                q_sum += q
+                q_n += 1
+                if updates % 256 == 0:
+                    self._check_time()
+            if self.logger is not None and q_n and self.frames % cfg.log_every < fpb:
+                self.logger.log_scalar("train/critic_loss", q_sum / q_n, step=self.frames)
+                q_sum, q_n = 0.0, 0
+            if cfg.eval_every and self.frames >= next_eval:
+                self._evaluate()
+                next_eval += cfg.eval_every
+            self._report()
+            self._check_time()
+            if self.frames >= cfg.steps:
+                break
+
+    def _on_policy(self) -> None:
+        cfg, parts = self.cfg, self.parts
+        fpb = max(1, min(cfg.batch_size, cfg.steps))
+        collector = _make_collector(self.env, self.collect_policy, fpb, cfg.steps, 0)
+        self.collector = collector
+        self._monitor(collector)
+        next_eval = cfg.eval_every
+        for batch in collector:
+            self._episode_stats(batch.reshape(-1))
+            self.frames += batch.numel()
+            lr = cfg.lr * max(0.0, 1.0 - (self.frames - fpb) / cfg.steps) if cfg.lr_decay else None
+            q, a = parts.update(batch, lr=lr)
+            if not math.isfinite(q) or not math.isfinite(a):
+                self.nonfinite_losses += 1
+                raise _Diverged(self.frames, f"loss (critic {q!r}, actor {a!r})")
+            if self.logger is not None:
+                self.logger.log_scalar("train/critic_loss", q, step=self.frames)
+            if cfg.eval_every and self.frames >= next_eval:
+                self._evaluate()
+                while next_eval <= self.frames:
+                    next_eval += cfg.eval_every
+            self._report()
+            self._check_time()
+            if self.frames >= cfg.steps:
+                break
+
+    # -- bookkeeping -------------------------------------------------------------
+    def _episode_stats(self, batch) -> None:
+        nxt = batch.get("next")
+        done = nxt.get("done").reshape(-1)
+        if self.task.metric == "success":
+            success = nxt.get("success").reshape(-1)
+            if self._ep_success is None:
+                self._ep_success = 0.0
+            # an episode counts as a success if any of its steps succeeded
+            for s, d in zip(success.tolist(), done.tolist(), strict=True):
+                self._ep_success = max(self._ep_success, s)
+                if d:
+                    self.train_success.append(self._ep_success)
+                    self._ep_success = 0.0
+        if not done.any():
+            return
+        ext = nxt.get("episode_extrinsic_reward").reshape(-1)[done]
+        intr = nxt.get("episode_intrinsic_reward").reshape(-1)[done]
+        self.train_ext.extend(ext.tolist())
+        self.train_int.extend(intr.tolist())
+        if self.logger is not None:
+            for value in ext.tolist():
+                self.logger.log_scalar("train/episode_extrinsic_return", value, step=self.frames)
+
+    def _evaluate(self) -> None:
+        import torch
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        cfg = self.cfg
+        scores, ext_returns, int_returns = [], [], []
+        policy = self.parts.actor
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            for _ in range(cfg.eval_episodes):
+                traj = self.eval_env.rollout(
+                    100_000, policy, break_when_any_done=True, auto_cast_to_device=False
+                )
+                nxt = traj.get("next")
+                ext = float(nxt.get("extrinsic_reward").sum())
+                ext_returns.append(ext)
+                int_returns.append(float(nxt.get("intrinsic_reward").sum()))
+                if self.task.metric == "success":
+                    scores.append(float(nxt.get("success").max()))
+                else:
+                    scores.append(ext)
+        score = sum(scores) / len(scores)
+        self.last_score = score
+        self.result.eval_curve.append((self.frames, score))
+        self.result.episode_stats["eval_extrinsic_return"] = sum(ext_returns) / len(ext_returns)
+        self.result.episode_stats["eval_intrinsic_return"] = sum(int_returns) / len(int_returns)
+        if self.logger is not None:
+            self.logger.log_scalar("eval/score", score, step=self.frames)
+        _log.info("%s step %d: eval score %.4g", self.task.id, self.frames, score)
+
+    def _check_time(self) -> None:
+        limit = self.cfg.time_limit_s
+        if limit is not None and time.monotonic() - self.start > limit:
+            raise _TimedOut()
+
+    def _report(self) -> None:
+        if self.progress_fn is None:
+            return
+        elapsed = max(time.monotonic() - self.start, 1e-9)
+        self.progress_fn(self.frames, self.cfg.steps, self.frames / elapsed, self.last_score)
+
+    def finish(self) -> None:
+        """Fill the result from whatever the run reached, then release the envs."""
+        r = self.result
+        r.steps = self.frames
+        curve = [s for _, s in r.eval_curve]
+        if curve:
+            last = curve[-self.cfg.score_last :]
+            r.score = sum(last) / len(last)
+        stats = r.episode_stats
+        stats["train_episodes"] = len(self.train_ext)
+        stats["train_extrinsic_returns"] = self.train_ext[-1000:]
+        stats["train_intrinsic_returns"] = self.train_int[-1000:]
+        if self.train_ext:
+            tail = self.train_ext[-10:]
+            stats["train_extrinsic_return_last10"] = sum(tail) / len(tail)
+            tail = self.train_int[-10:]
+            stats["train_intrinsic_return_last10"] = sum(tail) / len(tail)
+        if self.task.metric == "success":
+            stats["train_successes"] = int(sum(self.train_success))
+            stats["train_success_rate"] = (
+                sum(self.train_success) / len(self.train_success) if self.train_success else 0.0
+            )
+        counts: dict[str, int] = {}
+        if self.env is not None:
+            from lesr_torchrl.transforms import nonfinite_counts
+
+            counts.update(nonfinite_counts(self.env))
+        counts["loss"] = self.nonfinite_losses
+        r.nonfinite_counts = counts
+        if self.monitor is not None:
+            try:
+                summary = self.monitor.summary()
+                r.lipschitz = [float(v) for v in summary["values"]]
+                r.lipschitz_names = list(summary["names"])
+                r.lipschitz_source_dim = int(summary["source_dim"])
+                r.lipschitz_mode = str(summary["mode"])
+            except Exception:  # a monitor that saw no full trajectory yet
+                _log.warning("no Lipschitz summary:\n%s", traceback.format_exc())
+        if self.parts is not None:
+            r.spectral_norm = _critic_spectral_norm(self.parts)
+        if self.collector is not None:
+            self.collector.shutdown()
+        for env in (self.env, self.eval_env):
+            if env is not None and not env.is_closed:
+                env.close()
+
+
+def _batch_frames(cfg: TrainConfig) -> int:
+    """The largest batch size <= ``frames_per_batch`` that divides the run's step count,
+    its random phase and its evaluation period, so that batches end exactly there."""
+    g = math.gcd(cfg.steps, cfg.random_steps or 0, cfg.eval_every or 0)
+    return max(d for d in range(1, max(1, min(cfg.frames_per_batch, g)) + 1) if g % d == 0)
+
+
+def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps: int):
+    """The collector of a run: ``frames_per_batch`` steps per batch, uniform-random actions
+    (the action spec's ``rand``) for the first ``random_steps``, then ``policy`` with
+    its exploration noise. It resets an env when its episode ends, after writing the
+    true final observation under ``("next", ...)``."""
+    from torchrl.collectors import Collector
+    from torchrl.envs.utils import ExplorationType
+
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=-(-steps // frames_per_batch) * frames_per_batch,
+        init_random_frames=random_steps or None,
+        exploration_type=ExplorationType.RANDOM,
+        auto_register_policy_transforms=False,
+    )
+
+
+class _DirectSampler:
+    """Uniform sampling with replacement from a torchrl ``ReplayBuffer``'s storage,
+    indexing its tensors directly (plain tensors for ``TD3Parts.update_tensors``).
+
+    The buffer's own ``sample()`` draws the same distribution (``RandomSampler``:
+    uniform, with replacement, as Fujimoto's ``np.random.randint``) but spends about
+    0.2 ms per batch in sampler and TensorDict machinery; this reads the storage's
+    tensors once and indexes them (about 0.07 ms). Used by the fast path; ``loss="stock"`` samples
+    with ``ReplayBuffer.sample``.
+    """
+
+    def __init__(self, rb, batch_size: int, key: str):
+        self.rb, self.batch_size, self.key = rb, batch_size, key
+        self._tensors = None
+
+    def __call__(self):
+        """``(obs, action, reward, next_obs, terminated)`` of ``batch_size`` transitions."""
+        import torch
+
+        if self._tensors is None:
+            data = self.rb.storage._storage  # preallocated by the first extend
+            k = self.key
+            keys = [k, "action", ("next", "reward"), ("next", k), ("next", "terminated")]
+            self._tensors = [data.get(key) for key in keys]
+        idx = torch.randint(0, len(self.rb), (self.batch_size,))
+        return tuple(t[idx] for t in self._tensors)
+
+
+def _critic_spectral_norm(parts) -> float:
+    """Spectral-norm bound of the (first) critic, from the weights the loss trained."""
+    import copy
+
+    from lesr_torchrl.monitor import spectral_norm_bound
+
+    loss = parts.loss
+    if hasattr(loss, "qvalue_network_params"):  # TD3/SAC: stacked twin critics, take Q1
+        module = copy.deepcopy(loss.qvalue_network)
+        loss.qvalue_network_params.detach()[0].to_module(module)
+    else:  # PPO: the state-value network
+        module = parts.critic
+    try:
+        return float(spectral_norm_bound(module))
+    except Exception:
+        _log.warning("no spectral norm bound:\n%s", traceback.format_exc())
+        return float("nan")
+
+
+def _config_dict(config: TrainConfig) -> dict[str, Any]:
+    d = dataclasses.asdict(config)
+    d["hidden"] = list(d["hidden"]) if d["hidden"] is not None else None
+    return d
+
+
+def save_result(result: CandidateResult, directory: str | os.PathLike) -> Path:
+    """Write ``result.json`` and ``curve.csv`` (``step,score``) into ``directory``, atomically.
+
+    Args:
+        result: the record from :func:`train`.
+        directory: created if missing.
+
+    Returns:
+        The path of ``result.json``.
+
+    Examples:
+        >>> import tempfile
+        >>> from lesr_torchrl.results import CandidateResult
+        >>> r = CandidateResult(task="Swimmer-v5", algo="td3", seed=0, eval_curve=[(5000, 1.5)])
+        >>> save_result(r, tempfile.mkdtemp()).name
+        'result.json'
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+
+    def atomic(name: str, write: Callable[[Any], None]) -> Path:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.")
+        with os.fdopen(fd, "w", newline="") as fh:
+            write(fh)
+        target = directory / name
+        os.replace(tmp, target)
+        return target
+
+    def write_curve(fh) -> None:
+        w = csv.writer(fh)
+        w.writerow(["step", "score"])
+        w.writerows(result.eval_curve)
+
+    atomic("curve.csv", write_curve)
+    return atomic("result.json", lambda fh: fh.write(result.to_json()))
