@@ -53,33 +53,6 @@ def intrinsic_reward(updated_s):
 """
 
 
-def negative_distance(obs, action, next_obs, reward: float, info: dict) -> float:
-    """The paper's toy reward: minus the distance from the ball to the goal."""
-    import numpy as np
-
-    return -float(np.linalg.norm(next_obs["achieved_goal"] - next_obs["desired_goal"]))
-
-
-def _toy_task() -> str:
-    """The toy task id, with the paper's reward when the registered one differs.
-
-    gymnasium-robotics' dense PointMaze reward is ``exp(-distance)``; the paper's toy
-    uses ``-distance``. A variant with that reward is registered here.
-    """
-    import dataclasses
-
-    from lesr_torchrl.tasks import get_task, register_task
-
-    task = get_task(TASK)
-    if task.reward is not None:
-        return task.id
-    variant = dataclasses.replace(
-        task, id=f"{TASK}-NegDist", reward="toy_pointmaze:negative_distance"
-    )
-    register_task(variant, overwrite=True)
-    return variant.id
-
-
 def value_map(actor, qvalue, in_key: str, goal, features, cells: int = 41):
     """Q(s, pi(s)) over a ``cells x cells`` grid of ball positions, goal fixed.
 
@@ -124,7 +97,7 @@ def main(argv: list[str] | None = None) -> dict:
     from lesr_torchrl.codegen import load_pair
     from lesr_torchrl.transforms import policy_key
 
-    task_id = _toy_task()
+    task_id = TASK
     plan = _paper.budget(args)
     steps = int(args.steps or (3_000 if args.quick else 100_000))
     seeds = list(plan.seeds)

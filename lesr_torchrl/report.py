@@ -379,7 +379,14 @@ def _plots(run_dir: Path, info: dict[str, Any]) -> list[str]:
         ax.bar(range(len(values)), values, color=colors)
         ax.set_xticks(range(len(values)), names[: len(values)], rotation=70, fontsize=7)
         ax.set_ylabel("Lipschitz constant with the reward")
-        ax.set_title(f"{task}: best candidate (gray: source dims, orange: extra features)")
+        ax.set_title(f"{task}: Lipschitz constant per dim, best candidate", fontsize=10)
+        from matplotlib.patches import Patch
+
+        ax.legend(
+            handles=[Patch(color="tab:gray"), Patch(color="tab:orange")],
+            labels=["source dims", "extra features"],
+            fontsize=8,
+        )
         fig.tight_layout()
         fig.savefig(run_dir / "lipschitz_best.png", dpi=100)
         plt.close(fig)

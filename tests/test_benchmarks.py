@@ -261,10 +261,9 @@ def test_toy_value_map_and_reward():
 
     from lesr_torchrl.codegen import load_pair
 
-    task_id = toy_pointmaze._toy_task()
-    assert get_task(task_id).reward == "toy_pointmaze:negative_distance"
-    obs = {"achieved_goal": np.array([0.0, 0.0]), "desired_goal": np.array([3.0, 4.0])}
-    assert toy_pointmaze.negative_distance(None, None, obs, 0.0, {}) == -5.0
+    task_id = toy_pointmaze.TASK
+    # The toy's reward is the paper's -distance, not gymnasium-robotics' exp(-distance).
+    assert get_task(task_id).reward.endswith(":pointmaze_negative_distance")
     verdict = check_code(toy_pointmaze.DISTANCE_PAIR, get_task(task_id))
     assert verdict.accepted and verdict.checked.n_features == 1
     env = make_env(task_id, verdict.checked, mode="no_intrinsic", seed=0)

@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+_EXACT = "donot_use_mm_for_euclid_dist"  # the matmul path loses near-identical points
+
 __all__ = [
     "DEFAULT_EPS",
     "DEFAULT_TAU",
@@ -205,8 +207,8 @@ def dataset_lipschitz(
     if n <= exact_max:
         best = 0.0
         for start in range(0, n, chunk):
-            dx = torch.cdist(xs[start : start + chunk], xs)
-            dy = torch.cdist(ys[start : start + chunk], ys)
+            dx = torch.cdist(xs[start : start + chunk], xs, compute_mode=_EXACT)
+            dy = torch.cdist(ys[start : start + chunk], ys, compute_mode=_EXACT)
             ratio = torch.where(dx > 0, dy / dx.clamp_min(1e-300), 0.0)
             best = max(best, float(ratio.max()))
         return best
@@ -240,7 +242,7 @@ def _nearest(xs: torch.Tensor, k: int, chunk: int, method: str) -> torch.Tensor:
             return torch.from_numpy(idx[keep].reshape(xs.shape[0], k))
     out = []
     for start in range(0, xs.shape[0], chunk):
-        dist = torch.cdist(xs[start : start + chunk], xs)
+        dist = torch.cdist(xs[start : start + chunk], xs, compute_mode=_EXACT)
         rows = torch.arange(start, start + dist.shape[0])
         dist[torch.arange(dist.shape[0]), rows] = math.inf  # not itself
         out.append(dist.topk(k, largest=False).indices)

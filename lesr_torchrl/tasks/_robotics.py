@@ -584,6 +584,7 @@ _POINTMAZE_TOY = Task(
     metric="success",
     env_kwargs={"maze_map": TOY_MAZE, **_MAZE_KWARGS},
     obs_parts=(("observation", (0, 1)), ("desired_goal", None)),
+    reward="lesr_torchrl.tasks.custom_rewards:pointmaze_negative_distance",
     success=SuccessRule("info", info_key="success"),
     intrinsic_weight=_W_ROBOTICS,
     family="robotics",

@@ -1,5 +1,6 @@
-"""Replacement rewards of the custom Walker tasks (paper appendix "Two New Task
-Descriptions"): jump in place, and stand with the legs apart.
+"""Replacement rewards: the custom Walker tasks (paper appendix "Two New Task
+Descriptions": jump in place, and stand with the legs apart) and the PointMaze toy's
+negative distance (paper appendix "Toy Example Settings").
 
 Each reward is ``f(obs, action, next_obs, reward, info) -> float`` on Walker2d-v5's
 17-dim observation (see ``Task.reward``); it is read on ``next_obs``, the state the
@@ -9,10 +10,12 @@ arithmetic, so the functions take numpy arrays or lists alike.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 __all__ = [
     "JUMP_HEIGHT_WEIGHT",
+    "pointmaze_negative_distance",
     "SPLIT_MAX_SPREAD",
     "SPLIT_SPREAD_WEIGHT",
     "STANDING_HEIGHT",
@@ -94,3 +97,21 @@ def walker_split_legs_reward(obs, action, next_obs, reward: float, info: dict[st
         - DRIFT_WEIGHT * abs(vx)
         - _ctrl_cost(action)
     )
+
+
+def pointmaze_negative_distance(
+    obs, action, next_obs, reward: float, info: dict[str, Any]
+) -> float:
+    """PointMaze toy: minus the Euclidean distance from the ball to the goal.
+
+    gymnasium-robotics' dense PointMaze reward is ``exp(-distance)``; the paper's toy
+    example uses ``-distance`` (appendix "Toy Example Settings"), read on ``next_obs``
+    (the dict observation after the step).
+
+    Examples:
+        >>> o = {"achieved_goal": [0.0, 0.0], "desired_goal": [3.0, 4.0]}
+        >>> pointmaze_negative_distance(o, [0.0, 0.0], o, 0.0, {})
+        -5.0
+    """
+    a, g = next_obs["achieved_goal"], next_obs["desired_goal"]
+    return -math.sqrt(sum((float(x) - float(y)) ** 2 for x, y in zip(a, g, strict=True)))
