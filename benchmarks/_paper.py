@@ -25,6 +25,8 @@ from typing import Any
 
 import _common
 
+from lesr_torchrl.tasks import PAPER_TASK_IDS
+
 __all__ = [
     "PAPER",
     "PAPER_TASKS",
@@ -48,19 +50,7 @@ __all__ = [
 RESULTS = Path(__file__).parent / "results"
 
 # The 11 tasks of the paper's Table 1, in its order (the PointMaze toy is separate).
-PAPER_TASKS = (
-    "HalfCheetah-v5",
-    "Hopper-v5",
-    "Walker2d-v5",
-    "Ant-v5",
-    "Swimmer-v5",
-    "AntMaze-Open",
-    "AntMaze-Medium",
-    "AntMaze-Large",
-    "FetchPush",
-    "AdroitHandDoor",
-    "AdroitHandHammer",
-)
+PAPER_TASKS = tuple(t for t in PAPER_TASK_IDS if t != "PointMaze-Toy")
 
 
 @dataclass(frozen=True)
