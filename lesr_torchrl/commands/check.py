@@ -33,6 +33,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "file), check it statically and validate it on real states in an isolated "
             "process. Exit status 0: accepted, 1: rejected."
         ),
+        epilog=(
+            "examples:\n"
+            "  lesr check --task Swimmer-v5 answer.md           verdict as the LLM reads it\n"
+            "  lesr check --task FetchPush pair.py --json       the verdict for machines\n"
+            "  cat answer.md | lesr check --task Hopper-v5 -    from standard input"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--task", required=True, help="task id, e.g. Swimmer-v5 (see `lesr tasks`)")
     p.add_argument("file", help="the answer (markdown, prose + code) or a Python file; - for stdin")
