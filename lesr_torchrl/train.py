@@ -645,6 +645,9 @@ def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps
         init_random_frames=random_steps or None,
         exploration_type=ExplorationType.RANDOM,
         auto_register_policy_transforms=False,
+        # Training runs on the CPU: naming the device spares the collector a
+        # tensordict cast to the storing device on every step (~0.1 ms).
+        device="cpu",
     )
 
 
