@@ -14,9 +14,7 @@ Examples:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from lesr_torchrl._lazy import lazy_getattr
 from lesr_torchrl.codegen.types import CheckedCode, CodeRejected, Verdict
 
 __all__ = [
@@ -41,13 +39,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'lesr_torchrl.codegen' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())
 
 
 def __dir__() -> list[str]:

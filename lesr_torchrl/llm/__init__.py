@@ -28,12 +28,12 @@ Examples:
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import logging
 import os
 from typing import Any
 
+from lesr_torchrl._lazy import lazy_getattr
 from lesr_torchrl.llm.base import (
     LLM,
     BudgetExceeded,
@@ -75,13 +75,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'lesr_torchrl.llm' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())
 
 
 _log = logging.getLogger("lesr_torchrl.llm")
