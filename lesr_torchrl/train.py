@@ -12,7 +12,8 @@ successful episodes are counted.
 
 Evaluation: every ``eval_every`` env steps (and once at the end) the deterministic
 policy plays ``eval_episodes`` episodes (10; 50 for success-rate tasks) on a
-separate env seeded ``seed + eval_seed_offset``; a MuJoCo score is the mean
+separate env reseeded ``seed + eval_seed_offset`` before each evaluation (so every
+evaluation plays the same start states, as Fujimoto's); a MuJoCo score is the mean
 extrinsic return, a robotics score the success rate. The run's ``score`` is the
 mean of the last ``score_last`` evaluations.
 
@@ -542,6 +543,9 @@ class _Run:
         cfg = self.cfg
         scores, ext_returns, int_returns = [], [], []
         policy = self.parts.actor
+        # Fujimoto's eval_policy builds a fresh env seeded seed + 100 for every
+        # evaluation: each evaluation plays the same start states.
+        self.eval_env.set_seed(cfg.seed + cfg.eval_seed_offset)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(cfg.eval_episodes):
                 traj = self.eval_env.rollout(

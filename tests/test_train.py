@@ -121,6 +121,17 @@ def test_same_seed_same_curve_other_seed_other_curve():
     assert c.eval_curve != a.eval_curve
 
 
+def test_every_evaluation_plays_the_same_start_states():
+    # no update before step 150: the deterministic policy is the same at each of the
+    # three evaluations, so with the eval env reseeded (Fujimoto's eval_policy) the
+    # three scores are equal; the start states differ between episodes of one eval
+    r = train(SWIMMER, None, _tiny("td3", steps=150, random_steps=150, eval_every=50,
+                                   eval_episodes=2))  # fmt: skip
+    scores = [s for _, s in r.eval_curve]
+    assert len(scores) == 3 and scores[0] == scores[1] == scores[2]
+    assert r.episode_stats["eval_extrinsic_return"] != 0.0
+
+
 def test_infinite_learning_rate_ends_as_diverged():
     r = train(SWIMMER, None, _tiny("td3", lr=float("inf"), raise_errors=False))
     assert r.status == "diverged"
