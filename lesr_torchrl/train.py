@@ -652,6 +652,9 @@ def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps
         # Training runs on the CPU: naming the device spares the collector a
         # tensordict cast to the storing device on every step (~0.1 ms).
         device="cpu",
+        # No trajectory ids (~0.1 ms per step): one env, batches in time order, so
+        # the LipschitzMonitor splits episodes by done/truncated alone.
+        track_traj_ids=False,
     )
 
 

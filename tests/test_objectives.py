@@ -10,9 +10,12 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
 from lesr_torchrl.objectives import (
+    FastGaussianNoise,
     FastTD3Loss,
     ForeachSoftUpdate,
     RunningNorm,
@@ -191,6 +194,28 @@ def test_foreach_soft_update_equals_stock():
     tgt = fast.loss.target_actor_network_params.get(key)
     expected_gap = 0.5 * (1 - 0.005) ** 3
     torch.testing.assert_close(src - tgt, torch.full_like(src, expected_gap), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("low, high", [(-1.0, 1.0), (-0.4, 2.0)])
+def test_fast_exploration_noise_equals_stock(low, high):
+    fast, stock = _pair(low, high)
+    fast_noise, stock_noise = fast.exploration_policy[1], stock.exploration_policy[1]
+    assert type(fast_noise) is FastGaussianNoise and type(stock_noise) is AdditiveGaussianModule
+    # actions near and beyond the bounds, so that the clamp matters on both sides
+    action = torch.linspace(low - 0.3, high + 0.3, 64 * A).reshape(64, A)
+    with set_exploration_type(ExplorationType.RANDOM):
+        outs = []
+        for module in (fast_noise, stock_noise):
+            torch.manual_seed(3)
+            outs.append(module(TensorDict(action=action.clone(), batch_size=[64]))["action"])
+    assert torch.equal(outs[0], outs[1])
+    assert outs[0].min() == low and outs[0].max() == high  # clamped
+    inside = (action > low + 0.35) & (action < high - 0.35)
+    assert 0.05 < (outs[0] - action)[inside].std() < 0.2 * (high - low)  # std 0.1 * max_action
+    # the deterministic policy adds no noise, like the stock module
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = TensorDict(action=action.clone(), batch_size=[64])
+        assert torch.equal(fast_noise(td)["action"], action)
 
 
 def test_fast_loss_refuses_other_architectures():

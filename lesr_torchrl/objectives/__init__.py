@@ -11,9 +11,16 @@ from __future__ import annotations
 from lesr_torchrl.objectives._nets import ScaledTanh
 from lesr_torchrl.objectives.ppo import PPOParts, RunningNorm, make_ppo
 from lesr_torchrl.objectives.sac import SACParts, make_sac
-from lesr_torchrl.objectives.td3 import FastTD3Loss, ForeachSoftUpdate, TD3Parts, make_td3
+from lesr_torchrl.objectives.td3 import (
+    FastGaussianNoise,
+    FastTD3Loss,
+    ForeachSoftUpdate,
+    TD3Parts,
+    make_td3,
+)
 
 __all__ = [
+    "FastGaussianNoise",
     "FastTD3Loss",
     "ForeachSoftUpdate",
     "PPOParts",

@@ -26,7 +26,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 
 from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_bounds, mlp
 
-__all__ = ["FastTD3Loss", "ForeachSoftUpdate", "TD3Parts", "make_td3"]
+__all__ = ["FastGaussianNoise", "FastTD3Loss", "ForeachSoftUpdate", "TD3Parts", "make_td3"]
 
 
 def _linear_keys(module: nn.Module) -> list[tuple[str, ...]]:
@@ -230,6 +230,39 @@ class FastTD3Loss(TD3Loss):
         return TensorDict(loss_actor=loss_actor, loss_qvalue=loss_qvalue)
 
 
+class FastGaussianNoise(AdditiveGaussianModule):
+    """torchrl's ``AdditiveGaussianModule`` with the noise drawn and clamped on plain tensors.
+
+    ``action + sigma * N(mean, std)``, clamped to the action box: what the stock
+    ``_add_noise`` computes (``torch.normal(mean, std)``, then ``spec.project``), with
+    the same draws from the same generator (``randn * std + mean``). The stock path
+    spends about 0.1 ms per env step in ``Bounded.project`` (an ``is_in`` check
+    before the clamp) and in broadcasting ``mean``/``std``; this one reads the
+    bounds once. Exploration type handling, ``sigma`` annealing (``step()``) and the
+    spec are the parent's. ``tests/test_objectives.py`` checks equality with the
+    stock module.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> m = FastGaussianNoise(spec=Bounded(-1.0, 1.0, shape=(2,)), std=0.1)
+        >>> m(TensorDict(action=torch.full((2,), 5.0))).get("action")
+        tensor([1., 1.])
+    """
+
+    _bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def _add_noise(self, action: torch.Tensor) -> torch.Tensor:
+        bounds = self._bounds
+        if bounds is None:
+            if self._spec is None:  # the parent's message
+                return super()._add_noise(action)
+            space = self.spec[self.action_key].space
+            bounds = self._bounds = (space.low, space.high)
+        noise = torch.randn_like(action).mul_(self.std).add_(self.mean)
+        return torch.clamp(action + noise * self.sigma, *bounds)
+
+
 class ForeachSoftUpdate(SoftUpdate):
     """torchrl's ``SoftUpdate`` with every target lerped in one ``torch._foreach_lerp_``.
 
@@ -414,7 +447,9 @@ def make_td3(
         if "action" in getattr(action_spec, "keys", lambda: ())()
         else action_spec
     )
-    noise = AdditiveGaussianModule(
+    # loss="stock" keeps every piece stock, the exploration module included
+    noise_cls = FastGaussianNoise if loss == "fast" else AdditiveGaussianModule
+    noise = noise_cls(
         spec=spec,
         sigma_init=1.0,
         sigma_end=1.0,
