@@ -57,6 +57,7 @@ __all__ = [
     "improvement",
     "resume",
     "run_search",
+    "visible_feedback",
 ]
 
 _log = logging.getLogger(__name__)
@@ -75,6 +76,33 @@ _MONITOR_MODE = {
     "spectral": "spectral",
     "none": "reward",
 }
+
+
+def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[str, Any]]:
+    """The candidate records as the analysis prompt of ``mode`` shows them.
+
+    What a proposer reads through ``Request.meta["feedback"]`` is what the prompt
+    says, so a proposer that reads records (the offline one) sees an ablation the
+    way an LLM does: ``"none"`` (w/o LC) carries neither constants nor spectral
+    norms, ``"spectral"`` (SN) the critic's spectral-norm bound instead of the
+    per-dimension constants, ``"lipschitz"`` and ``"return"`` the constants their
+    monitor mode measured (against the reward, or the discounted return).
+
+    Examples:
+        >>> c = {"score": 1.0, "lipschitz": [2.0], "spectral_norm": 3.0}
+        >>> visible_feedback([c], "none")
+        [{'score': 1.0, 'lipschitz': None, 'spectral_norm': None}]
+        >>> visible_feedback([c], "spectral")[0]["lipschitz"], visible_feedback([c], "return")
+        (None, [{'score': 1.0, 'lipschitz': [2.0], 'spectral_norm': None}])
+    """
+    if mode in ("lipschitz", "return"):
+        hide: tuple[str, ...] = ("spectral_norm",)
+    elif mode == "spectral":
+        hide = ("lipschitz",)
+    else:
+        hide = ("lipschitz", "spectral_norm")
+    return [{**c, **dict.fromkeys(hide)} for c in candidates]
+
 
 # The follow-up to a rejected reward function (the EUREKA-style baseline).
 _EUREKA_RETRY = """Your previous answer could not be used:
@@ -619,7 +647,8 @@ class _Search:
             "sample": sample,
             "kind": kind,
             "method": self.config.method,
-            "feedback": feedback,
+            "feedback": visible_feedback(feedback, self.config.feedback),
+            "feedback_mode": self.config.feedback,
         }
 
     # ----------------------------------------------------------------- proposals

@@ -207,6 +207,59 @@ def test_feedback_drops_the_worst_feature_and_keeps_the_best():
     assert f"{worst} (50)" in second[0]
 
 
+def _second_round(llm, task, feedback):
+    return [
+        features_in_code(extract_code(c.text))
+        for c in llm.complete_many(
+            [_req(task.id, iteration=1, sample=k, feedback=feedback) for k in range(K)]
+        )
+    ]
+
+
+def test_feedback_variants_lead_to_different_answers():
+    """w/o LC, LESR(SN) and LESR see the same candidates through their own prompt's
+    view (search.visible_feedback) and so answer differently."""
+    from lesr_torchrl.search import visible_feedback
+
+    task = get_task("Walker2d-v5")
+    llm = OfflineProposer(seed=0)
+    first = [c.text for c in llm.complete_many([_req(task.id, sample=k) for k in range(K)])]
+    feats = [features_in_code(extract_code(t)) for t in first]
+    worst = "cos_torso_angle"
+    best = next(k for k, f in enumerate(feats) if worst in f and len(f) > 3)
+    records = _feedback(task, first, worst, best=best)
+    # critics: the best-scoring candidate is the roughest; candidate `smooth` (second
+    # best score) is the smoothest of the better half
+    smooth = next(k for k in range(K) if k != best)
+    for k, rec in enumerate(records):
+        rec["score"] = 10.0 if k == best else (8.0 if k == smooth else 1.0 + k * 0.1)
+        rec["spectral_norm"] = 900.0 if k == best else (5.0 if k == smooth else 50.0 + k)
+
+    lc = _second_round(llm, task, visible_feedback(records, "lipschitz"))
+    assert all(worst not in f for f in lc)
+
+    no_lc = _second_round(llm, task, visible_feedback(records, "none"))
+    # no constants: nothing is dropped, the best candidate's features are all kept
+    assert all(set(feats[best]) <= set(f) for f in no_lc)
+    assert no_lc != lc
+
+    sn = _second_round(llm, task, visible_feedback(records, "spectral"))
+    # built on the smoothest critic of the better half, not on the best score
+    assert all(set(feats[smooth]) <= set(f) for f in sn)
+    only_roughest = [n for n in feats[best] if n not in feats[smooth]]
+    gone = [n for n in only_roughest if all(n not in f for f in sn)]
+    assert gone  # the roughest critic's own features are dropped (up to a third)
+    assert sn != lc and sn != no_lc
+    text = llm.complete(_req(task.id, iteration=1, feedback=visible_feedback(records, "spectral")))
+    assert f"candidate {smooth} (8) had the smoothest critic" in text.text
+    dropped_line = next(x for x in text.text.splitlines() if x.startswith("The roughest critic"))
+    assert all(n in dropped_line for n in gone)
+    analysis = llm.complete(
+        _req(task.id, kind="analysis", feedback=visible_feedback(records, "spectral"))
+    ).text
+    assert "critic spectral-norm bound 900" in analysis and "Lipschitz" not in analysis
+
+
 def test_feedback_banning_the_reward_feature_moves_the_reward():
     task = get_task("Hopper-v5")
     llm = OfflineProposer(seed=0)

@@ -20,10 +20,15 @@ How it chooses:
 - the K samples of an iteration draw different feature subsets (seeded by
   ``seed``, the task, the iteration and the sample index; no two samples of an
   iteration repeat a subset);
-- with ``meta["feedback"]`` (the last iteration's candidates) it drops the feature
-  with the largest Lipschitz constant (mean over the candidates that had it) and
-  those within a factor 2 of it (at most a third of the features seen), and keeps
-  the other features of the best-scoring candidate;
+- with ``meta["feedback"]`` (the last iteration's candidates, as the prompt shows
+  them: see ``lesr_torchrl.search.visible_feedback``) it drops the feature with the
+  largest Lipschitz constant (mean over the candidates that had it) and those
+  within a factor 2 of it (at most a third of the features seen), and keeps the
+  other features of the best-scoring candidate. Given spectral norms instead
+  (LESR(SN)), it builds on the candidate with the smoothest critic (smallest
+  bound) among the better-scoring half and drops the features only the roughest
+  critic's candidate used; given scores alone (w/o LC), it keeps the best
+  candidate's features and drops none;
 - ``kind="analysis"`` gets a chain-of-thought-style analysis of the feedback
   numbers, ``kind="retry"`` a corrected answer.
 
@@ -49,7 +54,7 @@ import os
 import re
 import zlib
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -431,6 +436,8 @@ class _FeedbackView:
     dropped: list[str]  # features with the worst (largest) constants
     constants: dict[str, float]  # mean constant per feature name
     source_worst: list[tuple[str, float]]  # source dims with the largest constants
+    signal: str = "lipschitz"  # what chose kept/dropped: lipschitz, spectral or score
+    spectral: dict[int, float] = field(default_factory=dict)  # candidate -> critic bound
 
 
 def _read_feedback(feedback: list[dict[str, Any]] | None) -> _FeedbackView | None:
@@ -456,6 +463,10 @@ def _read_feedback(feedback: list[dict[str, Any]] | None) -> _FeedbackView | Non
         for i in range(min(d, len(lip))):
             if _finite(lip[i]) is not None:
                 source[names[i] if i < len(names) else f"s[{i}]"].append(float(lip[i]))
+    if not sums:
+        view = _spectral_view(feedback)
+        if view is not None:
+            return view
     constants = {n: float(np.mean(v)) for n, v in sums.items()}
     ranked = sorted(constants, key=lambda n: (-constants[n], n))
     # The worst feature, and those nearly as bad (at least half its constant), at
@@ -467,7 +478,34 @@ def _read_feedback(feedback: list[dict[str, Any]] | None) -> _FeedbackView | Non
     if best is not None:
         kept = [n for n in _candidate_features(feedback[best]) if n not in dropped]
     src = sorted(((n, float(np.mean(v))) for n, v in source.items()), key=lambda t: -t[1])
-    return _FeedbackView(best, best_score, kept, dropped, constants, src[:3])
+    signal = "lipschitz" if constants else "score"
+    return _FeedbackView(best, best_score, kept, dropped, constants, src[:3], signal)
+
+
+def _spectral_view(feedback: list[dict[str, Any]]) -> _FeedbackView | None:
+    """Kept/dropped from the critics' spectral-norm bounds (no per-dim constants)."""
+    bounds = {
+        k: b
+        for k, c in enumerate(feedback)
+        if c.get("status", "ok") == "ok"
+        and _finite(c.get("score")) is not None
+        and (b := _finite(c.get("spectral_norm"))) is not None
+    }
+    if not bounds:
+        return None
+    # the better-scoring half (at least one), then the smoothest critic among them
+    by_score = sorted(bounds, key=lambda k: -float(feedback[k]["score"]))
+    good = by_score[: max(1, (len(by_score) + 1) // 2)]
+    base = min(good, key=lambda k: (bounds[k], k))
+    roughest = max(bounds, key=lambda k: (bounds[k], -k))
+    kept = _candidate_features(feedback[base])
+    seen = {n for k in bounds for n in _candidate_features(feedback[k])}
+    dropped = []
+    if roughest != base:
+        dropped = [n for n in _candidate_features(feedback[roughest]) if n not in kept]
+        dropped = dropped[: max(1, len(seen) // 3)]
+    score = float(feedback[base]["score"])
+    return _FeedbackView(base, score, kept, dropped, {}, [], "spectral", bounds)
 
 
 def _rng(seed: int, task_id: str, iteration: int, sample: int) -> np.random.Generator:
@@ -697,13 +735,29 @@ class OfflineProposer(BaseLLM):
             lines.append(f"- {f.name} ({f.category}): {f.description}.")
         if view is not None:
             lines.append("")
-            if view.best is not None:
+            if view.best is not None and view.signal == "spectral":
+                lines.append(
+                    f"In the last iteration candidate {view.best} ({view.best_score:.4g}) had "
+                    f"the smoothest critic among the better half (spectral-norm bound "
+                    f"{view.spectral[view.best]:.3g}); its features are kept."
+                )
+            elif view.best is not None:
                 lines.append(
                     f"In the last iteration candidate {view.best} scored best "
-                    f"({view.best_score:.4g}); its features are kept where their Lipschitz "
-                    "constants were moderate."
+                    f"({view.best_score:.4g}); its features are kept"
+                    + (
+                        " where their Lipschitz constants were moderate."
+                        if view.signal == "lipschitz"
+                        else "."
+                    )
                 )
-            if view.dropped:
+            if view.dropped and view.signal == "spectral":
+                lines.append(
+                    "The roughest critic (largest spectral-norm bound) came with "
+                    + ", ".join(view.dropped)
+                    + ": dropped."
+                )
+            elif view.dropped:
                 worst = ", ".join(f"{n} ({view.constants[n]:.3g})" for n in view.dropped)
                 them = "them, so they are" if len(view.dropped) > 1 else "it, so it is"
                 lines.append(
@@ -793,12 +847,22 @@ class OfflineProposer(BaseLLM):
                     top = np.argsort(np.where(ok, -arr, np.inf))[:3]
                     worst = ", ".join(f"{labels[i]} ({arr[i]:.3g})" for i in top if ok[i])
                     head += f"; largest Lipschitz constants: {worst}"
+            bound = _finite(cand.get("spectral_norm"))
+            if bound is not None:
+                head += f"; critic spectral-norm bound {bound:.3g}"
             err = str(cand.get("error", "") or "").strip()
             if err:
                 head += f"; error: {err.splitlines()[0][:160]}"
             lines.append(head + ".")
         lines.append("")
-        if view is not None and view.best is not None:
+        if view is not None and view.best is not None and view.signal == "spectral":
+            lines.append(
+                f"Candidate {view.best} ({view.best_score:.4g}) has the smoothest critic among "
+                "the better-scoring half. Its features "
+                + (", ".join(view.kept) if view.kept else "(none that can be kept)")
+                + " should be kept."
+            )
+        elif view is not None and view.best is not None:
             lines.append(
                 f"Candidate {view.best} performed best ({view.best_score:.4g}). Its features "
                 + (", ".join(view.kept) if view.kept else "(none that can be kept)")
@@ -806,7 +870,13 @@ class OfflineProposer(BaseLLM):
             )
         else:
             lines.append("No candidate finished with a score; simpler features are safer.")
-        if view is not None and view.dropped:
+        if view is not None and view.dropped and view.signal == "spectral":
+            lines.append(
+                "The roughest critic came with "
+                + ", ".join(view.dropped)
+                + ": drop them next time."
+            )
+        elif view is not None and view.dropped:
             many = len(view.dropped) > 1
             lines.append(
                 (
