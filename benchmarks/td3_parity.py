@@ -25,40 +25,79 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import fmt, markdown_table, parser, write_json  # noqa: E402
 from td3_throughput import ours_td3, plain_td3  # noqa: E402
 
+from lesr_torchrl.train import TrainConfig  # noqa: E402
+
 __all__: list[str] = []
+
+# train()'s score: the mean of the last evaluations (TrainConfig.score_last, 5)
+SCORE_LAST = TrainConfig().score_last
+
+
+def _spread(values: dict[str, list[float]]) -> dict:
+    """Whether ours lands within the plain loop's seed spread on one measure."""
+    lo, hi = min(values["plain"]), max(values["plain"])
+    mean_ours = statistics.fmean(values["ours"])
+    return {
+        "plain_range": [lo, hi],
+        "ours_mean": mean_ours,
+        "ours_mean_within_plain_range": bool(lo <= mean_ours <= hi),
+        "ranges_overlap": bool(min(values["ours"]) <= hi and max(values["ours"]) >= lo),
+    }
 
 
 def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
-    """Table, spread check and JSON figures from ``runs[loop][seed] = {eval_curve, ...}``."""
+    """Table, spread check and JSON figures from ``runs[loop][seed] = {eval_curve, ...}``.
+
+    Two measures per run: the last evaluation, and the score as ``train()`` defines
+    it (the mean of the last ``SCORE_LAST`` evaluations, which the search ranks by).
+    """
     seeds = sorted(set(runs["plain"]) & set(runs["ours"]))
-    finals = {k: [runs[k][s]["eval_curve"][-1][1] for s in seeds] for k in ("plain", "ours")}
-    rows = []
-    for k, v in finals.items():
-        std = statistics.pstdev(v) if len(v) > 1 else 0.0
-        rows.append(
-            [k, " / ".join(fmt(x, 4) for x in v), f"{fmt(statistics.fmean(v), 4)} ± {fmt(std)}"]
-        )
+    measures = {
+        "final eval": {
+            k: [runs[k][s]["eval_curve"][-1][1] for s in seeds] for k in ("plain", "ours")
+        },
+        f"score (mean of last {SCORE_LAST} evals)": {
+            k: [
+                statistics.fmean(v for _, v in runs[k][s]["eval_curve"][-SCORE_LAST:])
+                for s in seeds
+            ]
+            for k in ("plain", "ours")
+        },
+    }
     print()
-    print(
-        f"HalfCheetah-v5, {meta['steps']} steps ({meta['random_steps']} random), "
-        f"seeds {seeds}, eval return at the end:"
-    )
-    print(markdown_table(["loop", "per seed", "mean ± std"], rows))
-    lo, hi = min(finals["plain"]), max(finals["plain"])
-    mean_ours = statistics.fmean(finals["ours"])
-    overlap = min(finals["ours"]) <= hi and max(finals["ours"]) >= lo
-    within = lo <= mean_ours <= hi
-    print(
-        f"\nours mean {mean_ours:.1f} vs plain range [{lo:.1f}, {hi:.1f}]: "
-        f"{'within' if within else 'outside'}; seed ranges {'overlap' if overlap else 'disjoint'}"
-    )
+    print(f"HalfCheetah-v5, {meta['steps']} steps ({meta['random_steps']} random), seeds {seeds}:")
+    rows = []
+    for measure, values in measures.items():
+        for k, v in values.items():
+            std = statistics.pstdev(v) if len(v) > 1 else 0.0
+            rows.append(
+                [
+                    measure,
+                    k,
+                    " / ".join(fmt(x, 4) for x in v),
+                    f"{fmt(statistics.fmean(v), 4)} ± {fmt(std)}",
+                ]
+            )
+    print(markdown_table(["measure", "loop", "per seed", "mean ± std"], rows))
+    checks = {measure: _spread(values) for measure, values in measures.items()}
+    for measure, c in checks.items():
+        lo, hi = c["plain_range"]
+        print(
+            f"{measure}: ours mean {c['ours_mean']:.1f} vs plain range [{lo:.1f}, {hi:.1f}]: "
+            f"{'within' if c['ours_mean_within_plain_range'] else 'outside'}; seed ranges "
+            f"{'overlap' if c['ranges_overlap'] else 'disjoint'}"
+        )
+    final, score = checks.values()
     return {
         **meta,
         "seeds": seeds,
         "runs": {k: {str(s): runs[k][s] for s in runs[k]} for k in runs},
-        "final": finals,
-        "ours_mean_within_plain_range": bool(within),
-        "ranges_overlap": bool(overlap),
+        "final": measures["final eval"],
+        "score": list(measures.values())[1],
+        "score_last": SCORE_LAST,
+        "checks": {"final_eval": final, "score": score},
+        "ours_mean_within_plain_range": final["ours_mean_within_plain_range"],
+        "ranges_overlap": final["ranges_overlap"],
     }
 
 

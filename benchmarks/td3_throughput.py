@@ -29,7 +29,7 @@ from torch import nn
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import fmt, markdown_table, median, parser, write_json  # noqa: E402
 
-__all__ = ["ours_td3", "plain_td3", "update_rates"]
+__all__ = ["collect_rates", "ours_td3", "plain_td3", "update_rates"]
 
 
 # ---------------------------------------------------------------- the plain loop
@@ -249,8 +249,11 @@ def ours_td3(
         if step >= random_steps and "start" not in marks:
             marks["start"] = time.perf_counter()
             marks["start_step"] = step
-        marks["end"] = time.perf_counter()
-        marks["end_step"] = step
+        # train() reports once more after its closing evaluation, at the same step:
+        # that report must not move the end mark (the plain loop evaluates nothing)
+        if step > marks.get("end_step", -1):
+            marks["end"] = time.perf_counter()
+            marks["end_step"] = step
 
     cfg = TrainConfig(
         algo="td3",
@@ -271,6 +274,58 @@ def ours_td3(
         "eval_curve": result.eval_curve,
         "score": result.score,
     }
+
+
+def collect_rates(rounds: int = 3, n: int = 2000) -> dict[str, float]:
+    """Milliseconds per env step of collection alone (no updates), HalfCheetah-v5.
+
+    ``plain``: gymnasium ``step`` + the reference ``select_action`` + Gaussian noise
+    (numpy), as in the plain loop; ``ours``: torchrl's ``Collector`` over
+    ``make_env`` (GymWrapper + the LESR chain in baseline mode) with the TD3
+    exploration policy, as ``train()`` builds them (50-step batches). Medians of
+    interleaved rounds.
+    """
+    import gymnasium as gym
+
+    from lesr_torchrl.objectives import make_td3
+    from lesr_torchrl.train import _make_collector
+    from lesr_torchrl.transforms import make_env, policy_key
+
+    genv = gym.make("HalfCheetah-v5")
+    plain = _TD3(17, 6, 1.0)
+    env = make_env("HalfCheetah-v5", None, mode="baseline", seed=0)
+    key = policy_key("baseline")
+    parts = make_td3(env.observation_spec[key].shape[-1], env.action_spec, obs_key=key)
+
+    def plain_run() -> float:
+        state, _ = genv.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            action = (plain.select_action(np.array(state)) + np.random.normal(0, 0.1, 6)).clip(
+                -1.0, 1.0
+            )
+            state, _r, term, trunc, _ = genv.step(action)
+            if term or trunc:
+                state, _ = genv.reset()
+        return (time.perf_counter() - t0) / n * 1e3
+
+    def ours_run() -> float:
+        collector = _make_collector(env, parts.exploration_policy, 50, n, 0)
+        t0 = time.perf_counter()
+        for _ in collector:
+            pass
+        ms = (time.perf_counter() - t0) / n * 1e3
+        collector.shutdown(close_env=False)  # the next round reuses the env
+        return ms
+
+    fns = {"plain": plain_run, "ours": ours_run}
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            out[k].append(fn())
+    genv.close()
+    env.close()
+    return {k: median(v) for k, v in out.items()}
 
 
 def update_rates(rounds: int = 3, n: int = 200) -> dict[str, float]:
@@ -378,12 +433,18 @@ def main(argv=None) -> int:
             out = fn(r)
             rates[name].append(out["learn_steps"] / out["learn_s"])
             print(f"round {r + 1}/{rounds}  {name}: {rates[name][-1]:.1f} steps/s", flush=True)
-    updates = None
+    updates = collect = None
     if not args.no_updates:
         updates = update_rates(rounds=rounds)
         print(
             "update only (updates/s): "
             + ", ".join(f"{k} {v:.1f} ({v / updates['plain']:.2f}x)" for k, v in updates.items()),
+            flush=True,
+        )
+        collect = collect_rates(rounds=rounds)
+        print(
+            "collection only (ms per env step, no updates): "
+            + ", ".join(f"{k} {v:.3f}" for k, v in collect.items()),
             flush=True,
         )
     med = {k: median(v) for k, v in rates.items()}
@@ -404,6 +465,7 @@ def main(argv=None) -> int:
             "steps_per_s": rates,
             "median_steps_per_s": med,
             "update_only_per_s": updates,
+            "collect_only_ms_per_step": collect,
             "throughput_ratio": ratio,
             "stock_ratio": med.get(names[-1], float("nan")) / plain if len(names) > 2 else None,
         },
