@@ -9,6 +9,8 @@ over 10 episodes on an env seeded ``seed + 100``. The plain loop is the one of
     python benchmarks/td3_parity.py --quick                                     # a few minutes
     python benchmarks/td3_parity.py --seeds 0 --json s0.json &   # seeds in parallel, then
     python benchmarks/td3_parity.py --seeds 1 --json s1.json; python benchmarks/td3_parity.py --merge s0.json s1.json
+    python benchmarks/td3_parity.py --seeds 0 --loops ours --json s0b.json  # rerun one loop;
+    python benchmarks/td3_parity.py --merge s0.json s0b.json    # later files override earlier ones
 """
 
 from __future__ import annotations
@@ -106,6 +108,13 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None, help="env steps per run (full: 50000)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument(
+        "--loops",
+        nargs="+",
+        choices=("plain", "ours"),
+        default=["plain", "ours"],
+        help="which loops to run (e.g. rerun ours only after a change, then --merge)",
+    )
+    p.add_argument(
         "--merge",
         nargs="+",
         metavar="JSON",
@@ -139,6 +148,8 @@ def main(argv=None) -> int:
     runs = {"plain": {}, "ours": {}}
     for seed in args.seeds:  # interleaved, so that machine load hits both alike
         for name, fn in (("plain", plain_td3), ("ours", ours_td3)):
+            if name not in args.loops:
+                continue
             t0 = time.perf_counter()
             out = fn(
                 steps=steps,
@@ -151,6 +162,11 @@ def main(argv=None) -> int:
             runs[name][seed] = out
             curve = [round(v, 1) for _, v in out["eval_curve"]]
             print(f"{name} seed {seed}: eval curve {curve} ({out['wall_s']:.0f} s)", flush=True)
+    if len(args.loops) < 2:  # nothing to compare yet: the runs, for a later --merge
+        write_json(args.json, {**meta, "runs": {k: {str(s): v for s, v in runs[k].items()}
+                                                for k in runs}})  # fmt: skip
+        print(f"\n{args.loops[0]} only: merge with the other loop's runs (--merge)")
+        return 0
     write_json(args.json, _summary(runs, meta))
     return 0
 
