@@ -32,6 +32,8 @@ __all__ = [
     "PAPER_TASKS",
     "QUICK",
     "Budget",
+    "best_pairs",
+    "best_pairs_note",
     "budget",
     "cell_text",
     "headline",
@@ -402,6 +404,53 @@ def _json_default(obj: Any) -> Any:
     if hasattr(obj, "tolist"):
         return obj.tolist()
     return str(obj)
+
+
+def best_pairs(runs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Where each search's best pair came from, and which searches ended on the same code.
+
+    Args:
+        runs: ``{column: search_cell(...)}`` of one task.
+
+    Returns:
+        ``{column: {"iteration", "sample", "search_score", "same_code_as"}}``;
+        ``same_code_as`` names the first column with identical best code (or ``None``).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    first_with: dict[str, str] = {}
+    for column, run in runs.items():
+        best = run.get("best") or {}
+        code = run.get("best_code")
+        same = first_with.setdefault(code, column) if code else column
+        out[column] = {
+            "iteration": best.get("iteration"),
+            "sample": best.get("sample"),
+            "search_score": best.get("score"),
+            "same_code_as": None if same == column else same,
+        }
+    return out
+
+
+def best_pairs_note(pairs_by_task: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """A paragraph saying where each search's best pair came from (per task)."""
+    lines = []
+    for task_id, pairs in pairs_by_task.items():
+        parts = []
+        for column, b in pairs.items():
+            if b["iteration"] is None:
+                parts.append(f"{column}: none")
+                continue
+            text = f"{column}: iteration {b['iteration']}, sample {b['sample']}"
+            if b["same_code_as"]:
+                text += f" (the same code as {b['same_code_as']})"
+            parts.append(text)
+        lines.append(f"- {task_id}: " + "; ".join(parts) + ".")
+    return (
+        "Best pair of each search. Iteration 0 sees no feedback, so searches that differ "
+        "only in their feedback or ablation switch share its answers; two searches that "
+        "end on the same answer and train it the same way report the same final "
+        "numbers:\n\n" + "\n".join(lines)
+    )
 
 
 def headline(text: str) -> None:

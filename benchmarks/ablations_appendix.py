@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> dict:
         }
         lesr = runs["LESR(Ours)"]
         row: dict = {"metric": metric, "TD3": lesr["final"]["baseline"], "methods": {}}
+        row["best_pairs"] = _paper.best_pairs(runs)
         for col, run in runs.items():
             arm = run["final"].get("best") or {"mean": float("nan"), "std": float("nan")}
             row["methods"][col] = {
@@ -152,6 +153,10 @@ def _tables(figures: dict, plan: _paper.Budget) -> str:
         + _table(figures, ["LESR(DR)", "LESR(SN)", "LESR(Ours), K=3"])
         + "\n\n## Dropping the source state (paper Figure 3)\n\n"
         + _table(figures, ["drop source", "LESR(Ours)"])
+        + "\n\nDirectly Intrinsic and drop source retrain LESR(Ours)'s best pair.\n\n"
+        + _paper.best_pairs_note(
+            {t: row.get("best_pairs", {}) for t, row in figures["tasks"].items()}
+        )
     )
 
 

@@ -87,6 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
         lesr_final = cells["LESR(Ours)"]["final"]
         metric = get_task(task_id).metric
         row = {"metric": metric, "TD3": lesr_final["baseline"], "methods": {}}
+        row["best_pairs"] = _paper.best_pairs(cells)
         base = lesr_final["baseline"]["mean"]
         for column, run in cells.items():
             arm = run["final"].get("best") or {"mean": float("nan"), "std": float("nan")}
@@ -150,6 +151,10 @@ def _table(figures: dict, columns: list[str], plan: _paper.Budget) -> str:
         f"(robotics, points). mean±std over seeds.\n\n"
         f"Code written by {_paper.llm_note(figures['llm'])}.\n\n"
         + _paper.markdown_table(headers, rows)
+        + "\n\n"
+        + _paper.best_pairs_note(
+            {t: row.get("best_pairs", {}) for t, row in figures["tasks"].items()}
+        )
     )
 
 

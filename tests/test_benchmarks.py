@@ -274,3 +274,20 @@ def test_toy_value_map_and_reward():
     )
     assert values.shape == (5, 5) and np.isfinite(values).all()
     assert xs[0] == -xs[-1] and ys[0] == -ys[-1] and xs[-1] > 3.5
+
+
+def test_best_pairs_name_iteration_sample_and_shared_code():
+    runs = {
+        "LESR(Ours)": {"best": {"iteration": 0, "sample": 1, "score": 3.0}, "best_code": "a"},
+        "LESR w/o LC": {"best": {"iteration": 0, "sample": 1, "score": 3.0}, "best_code": "a"},
+        "LESR(SN)": {"best": {"iteration": 1, "sample": 0, "score": 4.0}, "best_code": "b"},
+        "broken": {"best": {}, "best_code": None},
+    }
+    pairs = _paper.best_pairs(runs)
+    assert pairs["LESR w/o LC"] == {
+        "iteration": 0, "sample": 1, "search_score": 3.0, "same_code_as": "LESR(Ours)",
+    }  # fmt: skip
+    assert pairs["LESR(SN)"]["same_code_as"] is None and pairs["broken"]["iteration"] is None
+    note = _paper.best_pairs_note({"Swimmer-v5": pairs})
+    assert "LESR w/o LC: iteration 0, sample 1 (the same code as LESR(Ours))" in note
+    assert "LESR(SN): iteration 1, sample 0;" in note and "broken: none." in note
