@@ -91,3 +91,71 @@ def test_parity_summary_checks_both_measures(tmp_path: Path):
     assert td3_parity.main(["--merge", str(tmp_path / "s0.json"), str(tmp_path / "s1.json"),
                             "--json", str(merged)]) == 0  # fmt: skip
     assert json.loads(merged.read_text())["final"] == {"plain": [10, 20], "ours": [16, 18]}
+
+
+def _load_reference_weights(parts, ref):
+    """Copy the reference TD3's weights (actor, twin critics, targets) into ``parts``."""
+    loss = parts.loss
+
+    def linear_prefixes(params):
+        return sorted({k[:-1] for k in params.keys(True, True) if k[-1] == "weight"}, key=str)
+
+    with torch.no_grad():
+        for params, actor in (
+            (loss.actor_network_params, ref.actor),
+            (loss.target_actor_network_params, ref.actor_target),
+        ):
+            for prefix, layer in zip(
+                linear_prefixes(params), (actor.l1, actor.l2, actor.l3), strict=True
+            ):
+                params.get((*prefix, "weight")).copy_(layer.weight)
+                params.get((*prefix, "bias")).copy_(layer.bias)
+        for params, critic in (
+            (loss.qvalue_network_params, ref.critic),
+            (loss.target_qvalue_network_params, ref.critic_target),
+        ):
+            twins = ((critic.l1, critic.l4), (critic.l2, critic.l5), (critic.l3, critic.l6))
+            for prefix, (q1, q2) in zip(linear_prefixes(params), twins, strict=True):
+                for j, layer in enumerate((q1, q2)):
+                    params.get((*prefix, "weight"))[j].copy_(layer.weight)
+                    params.get((*prefix, "bias"))[j].copy_(layer.bias)
+
+
+def test_fast_update_equals_the_reference_update():
+    """From the same weights, batch and noise draws, TD3Parts.update_tensors (the fast
+    path) moves actor, critics and both targets as the reference TD3.train does."""
+    from torchrl.data import Bounded
+
+    from lesr_torchrl.objectives import make_td3
+
+    d, a, b = 17, 6, 64
+    torch.manual_seed(0)
+    ref = td3_throughput._TD3(d, a, 1.0)
+    ours = make_td3(d, Bounded(-1.0, 1.0, shape=(a,)), obs_key="obs", hidden=(256, 256))
+    _load_reference_weights(ours, ref)
+    g = torch.Generator().manual_seed(1)
+    s, act = torch.randn(b, d, generator=g), torch.rand(b, a, generator=g) * 2 - 1
+    r, s2 = torch.randn(b, 1, generator=g), torch.randn(b, d, generator=g)
+    not_done = (torch.rand(b, 1, generator=g) > 0.2).float()
+
+    class _Batch:
+        def sample(self, batch_size):
+            return s, act, s2, r, not_done
+
+    x = torch.randn(8, d, generator=g)
+    for it in range(1, 7):  # three actor/target updates (policy delay 2)
+        torch.manual_seed(100 + it)
+        ref.train(_Batch(), b)
+        torch.manual_seed(100 + it)
+        ours.update_tensors(s, act, r, s2, not_done == 0, update_actor=it % 2 == 0)
+        with torch.no_grad():
+            torch.testing.assert_close(ours.actor.module(x), ref.actor(x), atol=1e-6, rtol=1e-5)
+    loss = ours.loss
+    first = ("module", "0", "weight")
+    with torch.no_grad():
+        torch.testing.assert_close(loss.qvalue_network_params.get(first)[1], ref.critic.l4.weight)
+        torch.testing.assert_close(
+            loss.target_qvalue_network_params.get(first)[0], ref.critic_target.l1.weight
+        )
+        # and the update did move them (the test would pass vacuously otherwise)
+        assert not torch.allclose(ref.critic.l1.weight, ref.critic_target.l1.weight)

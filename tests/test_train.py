@@ -345,3 +345,27 @@ def test_ppo_clips_actions_for_the_env_only():
     assert batch["action"].abs().max() > 1.0
     log_prob = parts.actor.get_dist(batch).log_prob(batch["action"])
     torch.testing.assert_close(log_prob, batch["action_log_prob"], rtol=1e-5, atol=1e-5)
+
+
+def test_collector_acts_with_the_parameters_the_optimizer_trains():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from lesr_torchrl.objectives import make_td3
+    from lesr_torchrl.train import _make_collector
+    from lesr_torchrl.transforms import make_env, policy_key
+
+    env = make_env(SWIMMER, None, mode="baseline", seed=0)
+    key = policy_key("baseline")
+    parts = make_td3(env.observation_spec[key].shape[-1], env.action_spec, obs_key=key,
+                     hidden=(8,))  # fmt: skip
+    collector = _make_collector(env, parts.exploration_policy, 10, 20, 0)
+    batch = next(iter(collector))
+    td = batch[:1].clone()
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        before = collector.policy(td.clone())["action"]
+        for p in parts.actor_optimizer.param_groups[0]["params"]:
+            p.add_(0.5)  # what an optimizer step does to the loss's actor parameters
+        after = collector.policy(td.clone())["action"]
+        assert not torch.equal(before, after)
+        assert torch.equal(after, parts.actor(td.clone())["action"])
+    collector.shutdown()
