@@ -65,6 +65,13 @@ def test_identical_requests_recorded_out_of_order_replay_in_order(tmp_path):
         )
         recorded = [c.text for c in llm.complete_many([_req("same")] * 4)]
     lines = read_transcript(path)
+    if [r["response"] for r in lines] == recorded:
+        # The threads reached the server in exactly the reverse of the request order,
+        # so completion order came out as request order: put the file out of order by
+        # hand (the invariant under test is that replay does not rely on file order).
+        text = path.read_text(encoding="utf-8")
+        path.write_text("".join(reversed(text.splitlines(keepends=True))), encoding="utf-8")
+        lines = read_transcript(path)
     assert [r["response"] for r in lines] != recorded  # written in completion order
     assert sorted(r["occurrence"] for r in lines) == [0, 1, 2, 3]
 
