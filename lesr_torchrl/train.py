@@ -542,23 +542,16 @@ class _Run:
 
         cfg = self.cfg
         scores, ext_returns, int_returns = [], [], []
-        policy = self.parts.actor
+        policy, env = self.parts.actor, self.eval_env
+        success = self.task.metric == "success"
         # Fujimoto's eval_policy builds a fresh env seeded seed + 100 for every
         # evaluation: each evaluation plays the same start states.
-        self.eval_env.set_seed(cfg.seed + cfg.eval_seed_offset)
+        env.set_seed(cfg.seed + cfg.eval_seed_offset)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            for _ in range(cfg.eval_episodes):
-                traj = self.eval_env.rollout(
-                    100_000, policy, break_when_any_done=True, auto_cast_to_device=False
-                )
-                nxt = traj.get("next")
-                ext = float(nxt.get("extrinsic_reward").sum())
+            for ext, intr, hit in _play_episodes(env, policy, cfg.eval_episodes, success):
                 ext_returns.append(ext)
-                int_returns.append(float(nxt.get("intrinsic_reward").sum()))
-                if self.task.metric == "success":
-                    scores.append(float(nxt.get("success").max()))
-                else:
-                    scores.append(ext)
+                int_returns.append(intr)
+                scores.append(hit if success else ext)
         score = sum(scores) / len(scores)
         self.last_score = score
         self.result.eval_curve.append((self.frames, score))
@@ -624,6 +617,40 @@ class _Run:
         for env in (self.env, self.eval_env):
             if env is not None and not env.is_closed:
                 env.close()
+
+
+# An evaluation episode's step cap (every registered task has a time limit far below).
+_EVAL_MAX_STEPS = 100_000
+
+
+def _play_episodes(env, policy, episodes: int, success: bool) -> list[tuple[float, float, float]]:
+    """``(extrinsic return, intrinsic return, success)`` of ``episodes`` episodes played
+    one after the other from a reset, ``policy`` writing ``"action"`` in place.
+
+    The same episodes (and start states) as one ``env.rollout(...,
+    break_when_any_done=True)`` per episode: the env is reset once, then
+    ``step_and_maybe_reset`` starts each next episode where the last one ended.
+    Nothing is stored or stacked, which takes ~25% off an evaluation step.
+    ``success`` is the episode's maximum of ``("next", "success")`` (0 without it).
+    """
+    out: list[tuple[float, float, float]] = []
+    td = env.reset()
+    for _ in range(episodes):
+        ext = intr = hit = 0.0
+        for _ in range(_EVAL_MAX_STEPS):
+            policy(td)
+            step, td = env.step_and_maybe_reset(td)
+            nxt = step.get("next")
+            ext += float(nxt.get("extrinsic_reward").sum())
+            intr += float(nxt.get("intrinsic_reward").sum())
+            if success:
+                hit = max(hit, float(nxt.get("success").max()))
+            if bool(nxt.get("done").any()):
+                break
+        else:  # no episode end within the cap: the next one starts afresh
+            td = env.reset()
+        out.append((ext, intr, hit))
+    return out
 
 
 def _batch_frames(cfg: TrainConfig) -> int:

@@ -369,3 +369,46 @@ def test_collector_acts_with_the_parameters_the_optimizer_trains():
         assert not torch.equal(before, after)
         assert torch.equal(after, parts.actor(td.clone())["action"])
     collector.shutdown()
+
+
+@pytest.mark.parametrize("task_id", [SWIMMER, "ChainSuccess"])
+def test_evaluation_plays_the_episodes_rollout_plays(task_id):
+    """_play_episodes sums what one env.rollout per episode returns, episode by episode
+    (same start states after the same seed), with a pair (intrinsic reward) and on a
+    success-rate task."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from lesr_torchrl.objectives import make_td3
+    from lesr_torchrl.tasks import get_task
+    from lesr_torchrl.train import _play_episodes
+    from lesr_torchrl.transforms import make_env, policy_key
+
+    task = get_task(task_id)
+    code = check_code(PAIR, task).checked if task_id == SWIMMER else None
+    mode = "lesr" if code is not None else "baseline"
+    # two identical envs: the test chain keeps an episode counter across seeds
+    env, env2 = (make_env(task, code, mode=mode, seed=0) for _ in range(2))
+    key = policy_key(mode)
+    torch.manual_seed(0)
+    actor = make_td3(env.observation_spec[key].shape[-1], env.action_spec, obs_key=key,
+                     hidden=(8,)).actor  # fmt: skip
+    success = task.metric == "success"
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        env.set_seed(3)
+        played = _play_episodes(env, actor, 3, success)
+        env2.set_seed(3)
+        expected = []
+        for _ in range(3):
+            nxt = env2.rollout(100_000, actor, break_when_any_done=True).get("next")
+            expected.append(
+                (
+                    float(nxt["extrinsic_reward"].sum()),
+                    float(nxt["intrinsic_reward"].sum()),
+                    float(nxt["success"].max()) if success else 0.0,
+                )
+            )
+    flat = [v for row in played for v in row]
+    assert flat == pytest.approx([v for row in expected for v in row], rel=1e-5, abs=1e-6)
+    assert len({round(e, 4) for e, _, _ in expected}) > 1 or success  # distinct episodes
+    if code is not None:
+        assert all(i != 0.0 for _, i, _ in played)
