@@ -431,12 +431,17 @@ def best_pairs(runs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def best_pairs_note(pairs_by_task: dict[str, dict[str, dict[str, Any]]]) -> str:
-    """A paragraph saying where each search's best pair came from (per task)."""
+def best_pairs_note(tasks: dict[str, dict[str, Any]]) -> str:
+    """A paragraph saying where each search's best pair came from.
+
+    Args:
+        tasks: ``figures["tasks"]``: per task a row whose ``"best_pairs"`` is
+            :func:`best_pairs`' result.
+    """
     lines = []
-    for task_id, pairs in pairs_by_task.items():
+    for task_id, row in tasks.items():
         parts = []
-        for column, b in pairs.items():
+        for column, b in row.get("best_pairs", {}).items():
             if b["iteration"] is None:
                 parts.append(f"{column}: none")
                 continue

@@ -154,9 +154,7 @@ def _tables(figures: dict, plan: _paper.Budget) -> str:
         + "\n\n## Dropping the source state (paper Figure 3)\n\n"
         + _table(figures, ["drop source", "LESR(Ours)"])
         + "\n\nDirectly Intrinsic and drop source retrain LESR(Ours)'s best pair.\n\n"
-        + _paper.best_pairs_note(
-            {t: row.get("best_pairs", {}) for t, row in figures["tasks"].items()}
-        )
+        + _paper.best_pairs_note(figures["tasks"])
     )
 
 

@@ -152,9 +152,7 @@ def _table(figures: dict, columns: list[str], plan: _paper.Budget) -> str:
         f"Code written by {_paper.llm_note(figures['llm'])}.\n\n"
         + _paper.markdown_table(headers, rows)
         + "\n\n"
-        + _paper.best_pairs_note(
-            {t: row.get("best_pairs", {}) for t, row in figures["tasks"].items()}
-        )
+        + _paper.best_pairs_note(figures["tasks"])
     )
 
 

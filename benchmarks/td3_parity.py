@@ -47,25 +47,26 @@ def _spread(values: dict[str, list[float]]) -> dict:
     }
 
 
+def _runs_json(runs: dict[str, dict[int, dict]]) -> dict[str, dict[str, dict]]:
+    """``runs`` with string seed keys, as the JSON files hold them."""
+    return {k: {str(s): v for s, v in runs[k].items()} for k in runs}
+
+
 def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
     """Table, spread check and JSON figures from ``runs[loop][seed] = {eval_curve, ...}``.
 
-    Two measures per run: the last evaluation, and the score as ``train()`` defines
-    it (the mean of the last ``SCORE_LAST`` evaluations, which the search ranks by).
+    Two measures per run: the last evaluation (``final``), and the score as ``train()``
+    defines it (``score``: the mean of the last ``SCORE_LAST`` evaluations, which the
+    search ranks by).
     """
     seeds = sorted(set(runs["plain"]) & set(runs["ours"]))
+    loops = ("plain", "ours")
+    curves = {k: [[v for _, v in runs[k][s]["eval_curve"]] for s in seeds] for k in loops}
     measures = {
-        "final eval": {
-            k: [runs[k][s]["eval_curve"][-1][1] for s in seeds] for k in ("plain", "ours")
-        },
-        f"score (mean of last {SCORE_LAST} evals)": {
-            k: [
-                statistics.fmean(v for _, v in runs[k][s]["eval_curve"][-SCORE_LAST:])
-                for s in seeds
-            ]
-            for k in ("plain", "ours")
-        },
+        "final": {k: [c[-1] for c in curves[k]] for k in loops},
+        "score": {k: [statistics.fmean(c[-SCORE_LAST:]) for c in curves[k]] for k in loops},
     }
+    labels = {"final": "final eval", "score": f"score (mean of last {SCORE_LAST} evals)"}
     print()
     print(f"HalfCheetah-v5, {meta['steps']} steps ({meta['random_steps']} random), seeds {seeds}:")
     rows = []
@@ -74,7 +75,7 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
             std = statistics.pstdev(v) if len(v) > 1 else 0.0
             rows.append(
                 [
-                    measure,
+                    labels[measure],
                     k,
                     " / ".join(fmt(x, 4) for x in v),
                     f"{fmt(statistics.fmean(v), 4)} ± {fmt(std)}",
@@ -85,21 +86,20 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
     for measure, c in checks.items():
         lo, hi = c["plain_range"]
         print(
-            f"{measure}: ours mean {c['ours_mean']:.1f} vs plain range [{lo:.1f}, {hi:.1f}]: "
-            f"{'within' if c['ours_mean_within_plain_range'] else 'outside'}; seed ranges "
-            f"{'overlap' if c['ranges_overlap'] else 'disjoint'}"
+            f"{labels[measure]}: ours mean {c['ours_mean']:.1f} vs plain range "
+            f"[{lo:.1f}, {hi:.1f}]: {'within' if c['ours_mean_within_plain_range'] else 'outside'}"
+            f"; seed ranges {'overlap' if c['ranges_overlap'] else 'disjoint'}"
         )
-    final, score = checks.values()
     return {
         **meta,
         "seeds": seeds,
-        "runs": {k: {str(s): runs[k][s] for s in runs[k]} for k in runs},
-        "final": measures["final eval"],
-        "score": list(measures.values())[1],
+        "runs": _runs_json(runs),
+        "final": measures["final"],
+        "score": measures["score"],
         "score_last": SCORE_LAST,
-        "checks": {"final_eval": final, "score": score},
-        "ours_mean_within_plain_range": final["ours_mean_within_plain_range"],
-        "ranges_overlap": final["ranges_overlap"],
+        "checks": {"final_eval": checks["final"], "score": checks["score"]},
+        "ours_mean_within_plain_range": checks["final"]["ours_mean_within_plain_range"],
+        "ranges_overlap": checks["final"]["ranges_overlap"],
     }
 
 
@@ -163,8 +163,7 @@ def main(argv=None) -> int:
             curve = [round(v, 1) for _, v in out["eval_curve"]]
             print(f"{name} seed {seed}: eval curve {curve} ({out['wall_s']:.0f} s)", flush=True)
     if len(args.loops) < 2:  # nothing to compare yet: the runs, for a later --merge
-        write_json(args.json, {**meta, "runs": {k: {str(s): v for s, v in runs[k].items()}
-                                                for k in runs}})  # fmt: skip
+        write_json(args.json, {**meta, "runs": _runs_json(runs)})
         print(f"\n{args.loops[0]} only: merge with the other loop's runs (--merge)")
         return 0
     write_json(args.json, _summary(runs, meta))

@@ -190,13 +190,11 @@ def plain_td3(
     policy = _TD3(state_dim, action_dim, max_action)
     rb = _ReplayBuffer(state_dim, action_dim, max(steps, 1))
     state, _ = env.reset(seed=seed)
-    episode_t = 0
     curve = []
     t_learn = None
     for t in range(steps):
         if t == random_steps:
             t_learn = time.perf_counter()
-        episode_t += 1
         if t < random_steps:
             action = env.action_space.sample()
         else:
@@ -211,7 +209,6 @@ def plain_td3(
             policy.train(rb, 256)
         if term or trunc:
             state, _ = env.reset()
-            episode_t = 0
         if eval_every and (t + 1) % eval_every == 0:
             curve.append((t + 1, _plain_eval(policy, env_id, seed, eval_episodes)))
     learn_s = time.perf_counter() - t_learn if t_learn is not None else float("nan")

@@ -288,6 +288,6 @@ def test_best_pairs_name_iteration_sample_and_shared_code():
         "iteration": 0, "sample": 1, "search_score": 3.0, "same_code_as": "LESR(Ours)",
     }  # fmt: skip
     assert pairs["LESR(SN)"]["same_code_as"] is None and pairs["broken"]["iteration"] is None
-    note = _paper.best_pairs_note({"Swimmer-v5": pairs})
+    note = _paper.best_pairs_note({"Swimmer-v5": {"best_pairs": pairs}})
     assert "LESR w/o LC: iteration 0, sample 1 (the same code as LESR(Ours))" in note
     assert "LESR(SN): iteration 1, sample 0;" in note and "broken: none." in note
