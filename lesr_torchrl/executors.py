@@ -3,9 +3,14 @@
 All three executors share one method, ``map(fn, list_of_kwargs)``, which calls
 ``fn(**kwargs)`` for every entry and yields ``(index, result)`` pairs in completion
 order. A call that could not produce a result (the worker was killed, ran out of
-memory, segfaulted, raised, or passed its wall-clock limit) yields a
+memory, segfaulted, raised, went silent, or passed its wall-clock limit) yields a
 :class:`TaskFailure` in place of the result, so one bad candidate never stops the
-others. The function the search runs is :func:`run_candidate` (plain dict in, plain
+others.
+
+Local workers are also watched while they run: a worker that sends no message for
+``heartbeat_s`` (the trainer reports after every collector batch and every few
+hundred evaluation steps) is killed as hung, and one whose resident memory passes
+``memory_mb`` is killed as out of memory. Both limits are off unless given. The function the search runs is :func:`run_candidate` (plain dict in, plain
 dict out), the same in every executor.
 
 Progress: when ``map`` is given ``on_progress``, ``fn`` is called with an extra
@@ -54,9 +59,10 @@ class TaskFailure:
 
     Args:
         kind: ``"died"`` (the worker process ended without answering: killed,
-            segfault, out of memory), ``"timeout"`` (past the wall-clock limit, the
-            worker was killed), or ``"raised"`` (``fn`` raised; ``error`` holds the
-            traceback).
+            segfault), ``"timeout"`` (past the wall-clock limit, the worker was
+            killed), ``"hung"`` (no heartbeat for ``heartbeat_s``, killed),
+            ``"memory"`` (past the memory limit, killed) or ``"raised"`` (``fn`` raised;
+            ``error`` holds the traceback).
         error: a readable explanation.
         exitcode: the worker's exit code where known (negative: the signal number).
     """
@@ -82,7 +88,10 @@ class InlineExecutor:
         kwargs_list: Sequence[dict[str, Any]],
         *,
         on_progress: ProgressFn | None = None,
+        timeouts: Sequence[float | None] | None = None,
     ) -> Iterator[tuple[int, Any]]:
+        # In-process: no wall-clock kill (``timeouts`` is accepted and not applied;
+        # the trainer's own time_limit_s and per-call watchdog still stop it).
         for index, kwargs in enumerate(kwargs_list):
             kwargs = dict(kwargs)
             if on_progress is not None:
@@ -124,8 +133,10 @@ def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> N
 
         def progress(info: dict[str, Any]) -> None:
             now = time.monotonic()
-            final = bool(info.get("final"))
-            if final or now - last[0] >= _PROGRESS_INTERVAL_S:
+            # A final report and an evaluation point are never dropped: the driver
+            # keeps the points as the partial curve of a worker that dies later.
+            urgent = bool(info.get("final")) or "eval" in info
+            if urgent or now - last[0] >= _PROGRESS_INTERVAL_S:
                 last[0] = now
                 conn.send(("progress", dict(info)))
 
@@ -144,6 +155,28 @@ class _Running:
     process: Any
     conn: Any
     started: float
+    timeout_s: float | None = None
+    heard: float = 0.0  # when the worker last sent anything
+
+
+def _signal_name(code: int | None) -> str:
+    """``"signal 11 (SIGSEGV)"`` for a negative exit code, ``"exit 3"`` otherwise."""
+    if code is None or code >= 0:
+        return f"exit {code}"
+    import signal
+
+    try:
+        return f"signal {-code} ({signal.Signals(-code).name})"
+    except ValueError:
+        return f"signal {-code}"
+
+
+def _rss_mb(pid: int) -> float:
+    try:
+        with open(f"/proc/{pid}/statm", "rb") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return 0.0
 
 
 # What the fork server imports once, so that each worker starts with torch and the
@@ -173,7 +206,13 @@ class LocalExecutor:
 
     Args:
         max_workers: concurrent workers; ``None`` uses ``os.cpu_count()``.
-        timeout_s: wall-clock limit per call; the worker is killed past it.
+        timeout_s: wall-clock limit per call; the worker is killed past it (``map``'s
+            ``timeouts`` sets one per call instead).
+        heartbeat_s: a worker silent this long is killed as hung (``fn`` is then
+            given a ``progress`` callable even without ``on_progress``; every call
+            of it is a heartbeat). ``None``: not watched.
+        memory_mb: a worker whose resident memory passes this many MiB is killed.
+            ``None``: no limit.
         torch_threads: ``torch.set_num_threads`` in each worker.
         start_method: ``"forkserver"`` or ``"spawn"``; ``None`` picks forkserver on
             Linux, else spawn.
@@ -193,12 +232,16 @@ class LocalExecutor:
         max_workers: int | None = None,
         *,
         timeout_s: float | None = None,
+        heartbeat_s: float | None = None,
+        memory_mb: float | None = None,
         torch_threads: int = 1,
         start_method: str | None = None,
         preload: Sequence[str] = _PRELOAD,
     ) -> None:
         self.max_workers = max(1, int(max_workers or os.cpu_count() or 1))
         self.timeout_s = timeout_s
+        self.heartbeat_s = heartbeat_s
+        self.memory_mb = memory_mb
         self.torch_threads = torch_threads
         self.start_method = start_method or _default_start_method()
         self.preload = list(preload)
@@ -209,8 +252,19 @@ class LocalExecutor:
         kwargs_list: Sequence[dict[str, Any]],
         *,
         on_progress: ProgressFn | None = None,
+        timeouts: Sequence[float | None] | None = None,
     ) -> Iterator[tuple[int, Any]]:
+        """Yields ``(index, result or TaskFailure)`` in completion order.
+
+        Args:
+            fn: a module-level function.
+            kwargs_list: the keywords of each call.
+            on_progress: receives ``(index, info)`` for every progress dict.
+            timeouts: a wall-clock limit per call (``None`` entries: no limit),
+                instead of the executor's ``timeout_s``.
+        """
         ctx = mp.get_context(self.start_method)
+        with_progress = on_progress is not None or self.heartbeat_s is not None
         if self.start_method == "forkserver":
             ctx.set_forkserver_preload(self.preload)
         pending = deque(enumerate(kwargs_list))
@@ -225,12 +279,14 @@ class LocalExecutor:
                     recv, send = ctx.Pipe(duplex=False)
                     process = ctx.Process(
                         target=_worker_main,
-                        args=(fn, dict(kwargs), send, self.torch_threads, on_progress is not None),
+                        args=(fn, dict(kwargs), send, self.torch_threads, with_progress),
                         name=f"lesr-worker-{index}",
                     )
                     process.start()
                     send.close()  # the child holds the write end; EOF when it dies
-                    running[index] = _Running(process, recv, time.monotonic())
+                    now = time.monotonic()
+                    limit = self.timeout_s if timeouts is None else timeouts[index]
+                    running[index] = _Running(process, recv, now, limit, now)
                     if on_progress is not None:
                         on_progress(index, {"event": "started", "pid": process.pid})
                 handles = [r.conn for r in running.values()]
@@ -261,6 +317,7 @@ class LocalExecutor:
         try:
             while r.conn.poll():
                 kind, value = r.conn.recv()
+                r.heard = time.monotonic()
                 if kind == "progress":
                     if on_progress is not None:
                         on_progress(index, value)
@@ -277,24 +334,47 @@ class LocalExecutor:
             r.process.join()
             r.conn.close()
             code = r.process.exitcode
-            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit {code}"
+            how = f"killed by {_signal_name(code)}" if code is not None and code < 0 else None
             return TaskFailure(
                 "died",
-                f"the worker process ended without a result ({how}); it may have been "
-                "killed, run out of memory or crashed",
+                f"the worker process ended without a result ({how or _signal_name(code)}); "
+                "it crashed (a segfault in native code), ran out of memory or was killed",
                 code,
             )
-        if self.timeout_s is not None and time.monotonic() - r.started > self.timeout_s:
-            r.process.kill()
-            r.process.join(timeout=5)
-            r.conn.close()
-            return TaskFailure(
+        now = time.monotonic()
+        if r.timeout_s is not None and now - r.started > r.timeout_s:
+            return self._stop(
+                r,
                 "timeout",
-                f"the candidate ran past its wall-clock limit of {self.timeout_s:g} s and "
+                f"the candidate ran past its wall-clock limit of {r.timeout_s:g} s and "
                 "was stopped; raise --candidate-timeout or lower the step budget",
-                r.process.exitcode,
             )
+        if self.heartbeat_s is not None and now - r.heard > self.heartbeat_s:
+            return self._stop(
+                r,
+                "hung",
+                f"hung: the worker sent no progress for {self.heartbeat_s:g} s and was "
+                "stopped (a call stuck inside native code, or a deadlock); raise "
+                "--heartbeat-timeout if a step of this task can take that long",
+            )
+        if self.memory_mb is not None:
+            rss = _rss_mb(r.process.pid)
+            if rss > self.memory_mb:
+                return self._stop(
+                    r,
+                    "memory",
+                    f"memory: the worker used {rss:.0f} MiB, past its limit of "
+                    f"{self.memory_mb:g} MiB, and was stopped; raise --worker-memory-mb if "
+                    "the run needs it (a replay buffer of buffer_size transitions)",
+                )
         return None
+
+    @staticmethod
+    def _stop(r: _Running, kind: str, error: str) -> TaskFailure:
+        r.process.kill()
+        r.process.join(timeout=5)
+        r.conn.close()
+        return TaskFailure(kind, error, r.process.exitcode)
 
 
 def _ray_call(fn, kwargs, torch_threads):
@@ -368,36 +448,37 @@ class RayExecutor:
         kwargs_list: Sequence[dict[str, Any]],
         *,
         on_progress: ProgressFn | None = None,
+        timeouts: Sequence[float | None] | None = None,
     ) -> Iterator[tuple[int, Any]]:
         ray = self._ray()
         remote = ray.remote(_ray_call).options(
             num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_retries=0
         )
-        refs: dict[Any, tuple[int, float]] = {}
+        refs: dict[Any, tuple[int, float, float | None]] = {}
         for index, kwargs in enumerate(kwargs_list):
-            refs[remote.remote(fn, dict(kwargs), self.torch_threads)] = (index, time.monotonic())
+            limit = self.timeout_s if timeouts is None else timeouts[index]
+            ref = remote.remote(fn, dict(kwargs), self.torch_threads)
+            refs[ref] = (index, time.monotonic(), limit)
             if on_progress is not None:
                 on_progress(index, {"event": "submitted"})
         try:
             while refs:
                 ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
                 for ref in ready:
-                    index, _started = refs.pop(ref)
+                    index, _started, _limit = refs.pop(ref)
                     yield index, self._get(ray, ref)
-                if self.timeout_s is None:
-                    continue
                 now = time.monotonic()
-                for ref, (index, started) in list(refs.items()):
+                for ref, (index, started, limit) in list(refs.items()):
                     # Ray queues tasks beyond the cluster's capacity; the clock runs
-                    # from submission, so size timeout_s for the queue too.
-                    if now - started > self.timeout_s:
+                    # from submission, so size the limit for the queue too.
+                    if limit is not None and now - started > limit:
                         ray.cancel(ref, force=True)
                         refs.pop(ref)
                         yield (
                             index,
                             TaskFailure(
                                 "timeout",
-                                f"the Ray task ran past its wall-clock limit of {self.timeout_s:g} s "
+                                f"the Ray task ran past its wall-clock limit of {limit:g} s "
                                 "and was cancelled",
                             ),
                         )
@@ -420,6 +501,8 @@ def make_executor(
     *,
     max_workers: int | None = None,
     timeout_s: float | None = None,
+    heartbeat_s: float | None = None,
+    memory_mb: float | None = None,
     ray_address: str | None = None,
     num_cpus: float = 1,
     num_gpus: float = 0,
@@ -430,6 +513,8 @@ def make_executor(
         kind: ``"local"``, ``"ray"`` or ``"inline"``.
         max_workers: local workers (default: the number of cores).
         timeout_s: wall-clock limit per candidate (local and Ray).
+        heartbeat_s: kill a silent local worker after this many seconds.
+        memory_mb: kill a local worker past this resident memory.
         ray_address: cluster address for ``"ray"``.
         num_cpus: CPUs per candidate for ``"ray"``.
         num_gpus: GPUs per candidate for ``"ray"``.
@@ -439,7 +524,9 @@ def make_executor(
         'inline'
     """
     if kind == "local":
-        return LocalExecutor(max_workers, timeout_s=timeout_s)
+        return LocalExecutor(
+            max_workers, timeout_s=timeout_s, heartbeat_s=heartbeat_s, memory_mb=memory_mb
+        )
     if kind == "ray":
         init = {"num_cpus": max_workers} if max_workers and not ray_address else {}
         return RayExecutor(
@@ -459,14 +546,17 @@ def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | No
 
     Args:
         payload: ``task`` (id), ``task_files`` (task files to register first, for
-            custom tasks), ``checked`` (the fields of a
+            custom tasks), ``task_def`` (optional: the task's ``Task.to_dict()``,
+            registered first, for a task the driver registered in its own process),
+            ``checked`` (the fields of a
             :class:`~lesr_torchrl.codegen.types.CheckedCode`, or ``None`` for the
             baseline), ``config`` (fields of :class:`~lesr_torchrl.train.TrainConfig`),
             ``reward_components`` (also compute the EUREKA-style statistics of each
             reward component of the code, stored in
             ``episode_stats["reward_components"]``).
         progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
-            while training.
+            while training, and with ``{"eval": [step, score]}`` after each
+            evaluation (what the driver keeps as the curve should the worker die).
 
     Examples:
         >>> out = run_candidate({"task": "no-such-task", "checked": None, "config": {}})
@@ -483,17 +573,26 @@ def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | No
 
         for path in payload.get("task_files") or ():
             load_task_file(path, overwrite=True)
+        if payload.get("task_def"):
+            # A task registered in the driver's process only (register_task).
+            from lesr_torchrl.tasks import register_task
+            from lesr_torchrl.tasks.base import Task
+
+            register_task(Task.from_dict(payload["task_def"]), overwrite=True)
         task = get_task(payload["task"])
         checked = payload.get("checked")
         code = CheckedCode(**_tupled(checked)) if checked else None
         config = TrainConfig(**config_fields)
-        report = None
+        report = on_eval = None
         if progress is not None:
 
             def report(step, total, steps_per_s, last_score) -> None:
                 progress({"steps": step, "total": total, "sps": steps_per_s, "score": last_score})
 
-        result = train(task, code, config, progress=report)
+            def on_eval(step: int, score: float) -> None:
+                progress({"eval": [int(step), float(score)]})
+
+        result = train(task, code, config, progress=report, on_eval=on_eval)
         if payload.get("reward_components") and code is not None:
             result.episode_stats["reward_components"] = _reward_components(task, code.code)
         return result.to_dict()

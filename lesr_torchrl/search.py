@@ -118,6 +118,36 @@ finite float value."""
 # before the executor kills it.
 _TIMEOUT_GRACE_S = 120.0
 
+# The default wall-clock limit of one training, from its step budget: LIMIT_FACTOR
+# times as long as it takes at REFERENCE_STEPS_PER_S (the TD3 rate measured on one
+# core here, benchmarks/td3_throughput.py, evaluations included), never under
+# LIMIT_FLOOR_S. A candidate that needs more is far slower than any sound one.
+REFERENCE_STEPS_PER_S = 130.0
+LIMIT_FACTOR = 5.0
+LIMIT_FLOOR_S = 600.0
+
+# TrainConfig fields the search sets for every training itself (--train-set can't).
+_SEARCH_OWNED = ("steps", "seed", "algo", "mode", "intrinsic_weight", "lipschitz_mode")
+
+
+def training_limit_s(steps: int, candidate_timeout_s: float | None) -> float | None:
+    """The wall-clock limit of a training of ``steps`` env steps.
+
+    ``candidate_timeout_s=None`` derives it from the budget: ``max(LIMIT_FLOOR_S,
+    LIMIT_FACTOR * steps / REFERENCE_STEPS_PER_S)``; 0 or ``inf`` means no limit.
+
+    Examples:
+        >>> training_limit_s(6000, None), training_limit_s(800_000, None)
+        (600.0, 30769.23076923077)
+        >>> training_limit_s(6000, 90.0), training_limit_s(6000, float("inf"))
+        (90.0, None)
+    """
+    if candidate_timeout_s is not None:
+        value = float(candidate_timeout_s)
+        return None if value <= 0 or value == math.inf else value
+    return max(LIMIT_FLOOR_S, LIMIT_FACTOR * steps / REFERENCE_STEPS_PER_S)
+
+
 ProgressHook = Callable[[str, dict[str, Any]], None]
 
 
@@ -163,7 +193,15 @@ class SearchConfig:
         max_retries_per_slot: follow-up messages an invalid answer gets before its
             slot is recorded as invalid (so at most ``1 + max_retries_per_slot``
             requests per slot).
-        candidate_timeout_s: wall-clock limit of one training (``None``: none).
+        candidate_timeout_s: wall-clock limit of one training; ``None`` derives it
+            from the budget (:func:`training_limit_s`: 5x the time at 130 steps/s, at
+            least 600 s); 0 or ``inf``: none. The trainer stops itself there with its
+            partial result (status ``timeout``).
+        heartbeat_timeout_s: a local worker that reports no progress for this long is
+            killed and its candidate recorded as hung (status ``timeout``).
+        worker_memory_mb: resident-memory limit of each training in MiB: past it the
+            training stops with status ``failed`` (``memory: ...``); a worker that
+            does not stop is killed at 1.25x.
         check_timeout_s: wall-clock limit of checking one answer.
         out: the run directory; ``None`` makes ``runs_root/<task>-<stamp>``.
         runs_root: where new run directories go.
@@ -203,6 +241,8 @@ class SearchConfig:
     num_gpus: float = 0.0
     max_retries_per_slot: int = 2
     candidate_timeout_s: float | None = None
+    heartbeat_timeout_s: float = 300.0
+    worker_memory_mb: float = 8192.0
     check_timeout_s: float = 60.0
     out: str | None = None
     runs_root: str = "runs"
@@ -227,6 +267,14 @@ class SearchConfig:
             raise ValueError("samples and iterations must be >= 1 and seeds non-empty")
         if self.n_small < 1 or self.n_final < 1:
             raise ValueError("n_small and n_final must be >= 1 training steps")
+        for name in ("heartbeat_timeout_s", "worker_memory_mb", "check_timeout_s"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not value > 0:
+                raise ValueError(f"{name} must be a number > 0, got {value!r}")
+        if self.max_retries_per_slot < 0:
+            raise ValueError("max_retries_per_slot must be >= 0")
+        if self.max_workers is not None and self.max_workers < 1:
+            raise ValueError("max_workers (--workers) must be >= 1")
 
     @classmethod
     def from_preset(cls, preset: str, **overrides: Any) -> SearchConfig:
@@ -427,7 +475,9 @@ def run_search(config: SearchConfig, *, on_progress: ProgressHook | None = None)
         >>> (run_dir / "final" / "summary.json").exists()  # doctest: +SKIP
         True
     """
-    _validate(config)  # before the run directory exists: a typo leaves nothing behind
+    # Before the run directory exists: a typo, a missing key or SDK leaves nothing behind.
+    _validate(config)
+    _check_llm(config)
     run_dir = _new_run_dir(config)
     meta = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -451,7 +501,13 @@ def run_search(config: SearchConfig, *, on_progress: ProgressHook | None = None)
     return run_dir
 
 
-def resume(run_dir: str | os.PathLike[str], *, on_progress: ProgressHook | None = None) -> Path:
+def resume(
+    run_dir: str | os.PathLike[str],
+    *,
+    on_progress: ProgressHook | None = None,
+    llm: str | None = None,
+    llm_options: dict[str, Any] | None = None,
+) -> Path:
     """Finish an interrupted run in place.
 
     Answered LLM requests are replayed from ``llm_transcript.jsonl`` (requests past
@@ -461,32 +517,128 @@ def resume(run_dir: str | os.PathLike[str], *, on_progress: ProgressHook | None 
     Args:
         run_dir: the run directory to continue.
         on_progress: as in :func:`run_search`.
+        llm: another LLM spec for the requests the transcript does not hold (the
+            recorded answers are still replayed, matched on their prompts); the
+            change is recorded in ``events.jsonl``. ``None``: the run's own.
+        llm_options: options of that backend (``model``, ``base_url``, ...), on top
+            of the run's.
+
+    Raises:
+        FileNotFoundError: ``run_dir`` holds no ``config.json``.
+        ValueError: its ``config.json`` is not a run's configuration.
 
     Examples:
         >>> resume("runs/Swimmer-v5-20261214-101500")  # doctest: +SKIP
     """
     run_dir = Path(run_dir)
-    if not (run_dir / "config.json").exists():
-        raise FileNotFoundError(
-            f"{run_dir} holds no run (no config.json); start one with `lesr run`"
+    config = read_run_config(run_dir)
+    changed = llm is not None or bool(llm_options)
+    if changed:
+        recorded = config.llm
+        config.llm = llm or config.llm
+        config.llm_options = {**config.llm_options, **(llm_options or {})}
+        _check_llm(config)
+        _append_event(
+            run_dir,
+            {
+                "event": "llm_changed",
+                "from": recorded,
+                "to": config.llm,
+                "options": {k: v for k, v in (llm_options or {}).items() if k != "api_key"},
+            },
         )
-    config = SearchConfig.from_dict(_read_json(run_dir / "config.json"))
-    _run_noting_resume(run_dir, lambda: _Search(run_dir, config, resuming=True, hook=on_progress))
+    _validate(config)
+    _run_noting_resume(
+        run_dir,
+        lambda: _Search(
+            run_dir, config, resuming=True, hook=on_progress, prompt_only_replay=changed
+        ),
+    )
     return run_dir
 
 
+# What every run's config.json holds (a file without them is not a run's).
+_RUN_KEYS = ("task", "method", "samples", "iterations", "n_small", "n_final", "seeds")
+
+
+def read_run_config(run_dir: str | os.PathLike[str]) -> SearchConfig:
+    """The :class:`SearchConfig` of the run in ``run_dir``, validated.
+
+    Raises:
+        FileNotFoundError: no ``config.json``.
+        ValueError: ``config.json`` is not JSON, or not a run's configuration.
+
+    Examples:
+        >>> read_run_config("/nonexistent")  # doctest: +IGNORE_EXCEPTION_DETAIL
+        Traceback (most recent call last):
+        FileNotFoundError: /nonexistent holds no run (no config.json)
+    """
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir} holds no run (no config.json); start one with `lesr run`"
+        )
+    try:
+        data = _read_json(path)
+    except (ValueError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); it is not a run's config") from None
+    missing = [k for k in _RUN_KEYS if not isinstance(data, dict) or k not in data]
+    if missing:
+        raise ValueError(
+            f"{path} is not a run's config (missing {', '.join(missing)}); point --resume "
+            "at a directory `lesr run` created"
+        )
+    try:
+        return SearchConfig.from_dict(data)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path}: {err}") from None
+
+
 def _validate(config: SearchConfig) -> None:
+    """Everything checkable before a request is sent or a file written."""
     from lesr_torchrl.tasks import get_task, load_task_file
+    from lesr_torchrl.train import TrainConfig
 
     for path in config.task_files:
         load_task_file(path, overwrite=True)
     get_task(config.task)  # KeyError listing the known ids
-    unknown = set(config.train_overrides) - _train_config_fields()
-    if unknown:
-        raise ValueError(
-            f"train_overrides has unknown TrainConfig fields {sorted(unknown)}; "
-            f"known: {sorted(_train_config_fields())}"
-        )
+    fields = _train_config_fields()
+    for key in config.train_overrides:
+        if key not in fields:
+            import difflib
+
+            near = difflib.get_close_matches(key, sorted(fields), n=1)
+            hint = f"; did you mean {near[0]}?" if near else f"; known: {', '.join(sorted(fields))}"
+            raise ValueError(f"--train-set {key}: not a TrainConfig field{hint}")
+        if key in _SEARCH_OWNED:
+            raise ValueError(
+                f"--train-set {key}: the search sets it for every training (use --n-small, "
+                "--n-final, --seeds, --search-seed, --algo, --mode, --intrinsic-weight or "
+                "--feedback)"
+            )
+    try:
+        TrainConfig(**config.train_overrides)
+    except ValueError as err:
+        raise ValueError(str(err).replace("TrainConfig.", "--train-set ")) from None
+    if config.executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise ValueError(
+                "--executor ray needs the ray package: pip install 'lesr-torchrl[ray]'"
+            )
+
+
+def _check_llm(config: SearchConfig) -> None:
+    """Build the configured LLM backend once, without a transcript, so that a missing
+    key, SDK or replay file is reported before the run directory exists."""
+    from lesr_torchrl.llm import make_llm
+
+    spec = config.llm or "offline"
+    if spec == "offline":
+        return
+    options = {k: v for k, v in config.llm_options.items() if k != "resume"}
+    make_llm(spec, transcript=None, **options)
 
 
 def _run_noting_resume(run_dir: Path, make: Callable[[], _Search]) -> None:
@@ -512,7 +664,15 @@ class _Slot:
 
 
 class _Search:
-    def __init__(self, run_dir: Path, config: SearchConfig, *, resuming: bool, hook) -> None:
+    def __init__(
+        self,
+        run_dir: Path,
+        config: SearchConfig,
+        *,
+        resuming: bool,
+        hook,
+        prompt_only_replay: bool = False,
+    ) -> None:
         from lesr_torchrl.tasks import get_task
 
         self.run_dir = run_dir
@@ -521,15 +681,13 @@ class _Search:
         self.task = get_task(config.task)
         self.K, self.I = config.effective_counts()
         self.hook = hook
-        self.llm = self._make_llm(resuming)
+        self.llm = self._make_llm(resuming, prompt_only_replay)
+        # Per-training wall-clock limits go to map() (see _run_jobs).
         self.executor = make_executor(
             config.executor,
             max_workers=config.max_workers,
-            timeout_s=(
-                None
-                if config.candidate_timeout_s is None
-                else config.candidate_timeout_s + _TIMEOUT_GRACE_S
-            ),
+            heartbeat_s=config.heartbeat_timeout_s,
+            memory_mb=config.worker_memory_mb * 1.25,
             ray_address=config.ray_address,
             num_cpus=config.num_cpus,
             num_gpus=config.num_gpus,
@@ -545,13 +703,21 @@ class _Search:
             self.weight = self.task.intrinsic_weight
         self._train_fields = _train_config_fields()
 
-    def _make_llm(self, resuming: bool):
+    def _make_llm(self, resuming: bool, prompt_only_replay: bool):
         from lesr_torchrl.llm import make_llm
 
         transcript = self.run_dir / "llm_transcript.jsonl"
         spec = self.config.llm or "offline"
         if spec == "offline" and self.config.method == "eureka":
-            return _offline_reward_writer(transcript, resuming, self.config.llm_options)
+            return _offline_reward_writer(
+                transcript, resuming, self.config.llm_options, prompt_only_replay
+            )
+        if prompt_only_replay and transcript.exists():
+            # Another backend than the one that answered: replay on the prompts alone.
+            from lesr_torchrl.llm.replay import ReplayThenLive
+
+            live = make_llm(spec, transcript=transcript, **self.config.llm_options)
+            return ReplayThenLive(transcript, live, prompt_only=True)
         # resume=True: requests the transcript holds are answered from it, only
         # new ones reach the backend (which appends them to the same file).
         return make_llm(spec, transcript=transcript, resume=resuming, **self.config.llm_options)
@@ -751,14 +917,17 @@ class _Search:
             intrinsic_weight=self.weight,
             lipschitz_mode=_MONITOR_MODE[self.config.feedback],
         )
-        if self.config.candidate_timeout_s is not None:
+        limit = training_limit_s(steps, self.config.candidate_timeout_s)
+        if limit is not None:
             # The trainer stops itself at the limit and keeps its partial result;
             # the executor kills it only if that fails (see _TIMEOUT_GRACE_S).
-            cfg.setdefault("time_limit_s", self.config.candidate_timeout_s)
+            cfg.setdefault("time_limit_s", limit)
+        cfg.setdefault("memory_limit_mb", self.config.worker_memory_mb)
         cfg = {k: v for k, v in cfg.items() if k in self._train_fields}
         return {
             "task": self.task.id,
             "task_files": list(self.config.task_files),
+            "task_def": self.task.to_dict(),
             "checked": dataclasses.asdict(checked) if checked is not None else None,
             "config": cfg,
             # EUREKA's feedback: statistics of each reward component, computed in
@@ -780,13 +949,25 @@ class _Search:
             _append_event(self.run_dir, {"event": "train_start", "key": key})
             view.add(key, int(payload["config"].get("steps", 0)))
 
+        curves: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(todo))}
+
         def on_progress(index: int, info: dict[str, Any]) -> None:
+            if "eval" in info:  # kept as the curve of a worker that dies later
+                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+                return
             view.update(keys[index], info)
 
         kwargs = [{"payload": p} for _, _, p in todo]
-        for index, outcome in self.executor.map(run_candidate, kwargs, on_progress=on_progress):
+        timeouts = []
+        for _, _, p in todo:
+            limit = p["config"].get("time_limit_s")
+            timeouts.append(None if limit is None else limit + _TIMEOUT_GRACE_S)
+        outcomes = self.executor.map(
+            run_candidate, kwargs, on_progress=on_progress, timeouts=timeouts
+        )
+        for index, outcome in outcomes:
             key, d, payload = todo[index]
-            result = self._as_result(outcome, payload)
+            result = self._as_result(outcome, payload, curves[index])
             _write_text(d / "curve.csv", _curve_csv(result))
             _write_text(d / "result.json", result.to_json() + "\n")
             _append_event(
@@ -795,17 +976,27 @@ class _Search:
             )
             view.done(key, result)
 
-    def _as_result(self, outcome: Any, payload: dict) -> CandidateResult:
+    def _as_result(
+        self, outcome: Any, payload: dict, curve: list[tuple[int, float]] | None = None
+    ) -> CandidateResult:
         if isinstance(outcome, TaskFailure):
+            # The worker ended without a record: keep the curve it reported.
             cfg = payload["config"]
-            return CandidateResult(
+            curve = list(curve or [])
+            result = CandidateResult(
                 task=self.task.id,
                 algo=str(cfg.get("algo", self.config.algo)),
                 seed=int(cfg.get("seed", 0)),
-                status="timeout" if outcome.kind == "timeout" else "failed",
+                status="timeout" if outcome.kind in ("timeout", "hung") else "failed",
                 error=outcome.error,
+                eval_curve=curve,
+                steps=curve[-1][0] if curve else 0,
                 config=cfg,
             )
+            if curve:
+                last = [v for _, v in curve][-int(cfg.get("score_last", 5)) :]
+                result.score = sum(last) / len(last)
+            return result
         return CandidateResult.from_dict(outcome)
 
     def _train_iteration(self, it: int, slots: list[_Slot], view) -> list[dict[str, Any]]:
@@ -964,7 +1155,9 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return mean, math.sqrt(sum((v - mean) ** 2 for v in vals) / len(vals))
 
 
-def _offline_reward_writer(transcript: Path, resuming: bool, options: dict[str, Any]):
+def _offline_reward_writer(
+    transcript: Path, resuming: bool, options: dict[str, Any], prompt_only: bool = False
+):
     """The offline proposer for the EUREKA-style baseline: it answers with a
     ``compute_reward`` written from the task's dimension tags
     (:func:`lesr_torchrl.eureka.offline_reward_answer`), the analysis too is its own."""
@@ -992,7 +1185,7 @@ def _offline_reward_writer(transcript: Path, resuming: bool, options: dict[str, 
     kwargs = {k: options[k] for k in ("seed", "max_llm_tokens") if options.get(k) is not None}
     llm = _OfflineRewardWriter(transcript=transcript, **kwargs)
     if resuming and transcript.exists():
-        return ReplayThenLive(transcript, llm)
+        return ReplayThenLive(transcript, llm, prompt_only=prompt_only)
     return llm
 
 

@@ -68,7 +68,10 @@ _ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
 class TrainConfig:
     """Every hyperparameter of a training run, with where its default comes from.
 
-    ``None`` means "the algorithm's reference default" (see ``_ALGO_DEFAULTS``).
+    ``None`` means "the algorithm's reference default" (see ``_ALGO_DEFAULTS``). The
+    references: "Fujimoto" is sfujim/TD3 (the TD3 authors' code, the paper's TD3);
+    "DRL-code-pytorch" is Lizhi-sjtu/DRL-code-pytorch, whose SAC and PPO the paper's
+    transfer experiment follows.
 
     Args:
         algo: ``"td3"`` (the paper's algorithm), ``"sac"`` or ``"ppo"`` (transfer runs).
@@ -79,14 +82,14 @@ class TrainConfig:
         intrinsic_weight: ``w`` of ``r + w * r_i``; ``None``: the task's (paper: 0.02
             MuJoCo, 0.2 robotics).
         random_steps: uniform-random steps before learning (Fujimoto
-            ``start_timesteps`` 25e3; Lizhi SAC ``random_steps`` 25e3; PPO: 0).
-        batch_size: TD3/SAC minibatch (Fujimoto 256, Lizhi SAC 256); PPO: transitions
-            per policy update (Lizhi PPO ``batch_size`` 2048).
+            ``start_timesteps`` 25e3; DRL-code-pytorch SAC ``random_steps`` 25e3; PPO: 0).
+        batch_size: TD3/SAC minibatch (Fujimoto 256, DRL-code-pytorch SAC 256); PPO: transitions
+            per policy update (DRL-code-pytorch PPO ``batch_size`` 2048).
         buffer_size: replay capacity (Fujimoto ``ReplayBuffer`` ``max_size`` 1e6).
         hidden: hidden layer sizes (TD3/SAC 256-256; PPO 64-64).
-        lr: Adam learning rate of every network (Fujimoto 3e-4; Lizhi SAC/PPO 3e-4).
-        gamma: discount (Fujimoto ``discount`` 0.99; Lizhi 0.99).
-        tau: Polyak coefficient of the targets (Fujimoto 0.005; Lizhi SAC 0.005).
+        lr: Adam learning rate of every network (Fujimoto 3e-4; DRL-code-pytorch SAC/PPO 3e-4).
+        gamma: discount (Fujimoto ``discount`` 0.99; DRL-code-pytorch 0.99).
+        tau: Polyak coefficient of the targets (Fujimoto 0.005; DRL-code-pytorch SAC 0.005).
         policy_noise: TD3 target smoothing noise std (Fujimoto 0.2, times max_action).
         noise_clip: TD3 target noise clip (Fujimoto 0.5, times max_action).
         expl_noise: TD3 exploration noise std (Fujimoto 0.1, times max_action).
@@ -100,13 +103,13 @@ class TrainConfig:
             exactly; 50 (our default) amortises the collector's per-batch cost (about
             2 ms per batch here: on HalfCheetah-v5 the loop ran at ~0.75x the plain
             loop's steps/s with 1 and ~1.0x with 50, same update code).
-        ppo_minibatch: PPO minibatch (Lizhi ``mini_batch_size`` 64).
-        ppo_epochs: PPO epochs per batch (Lizhi ``K_epochs`` 10).
-        gae_lambda: PPO GAE lambda (Lizhi ``lamda`` 0.95).
-        clip_epsilon: PPO ratio clip (Lizhi ``epsilon`` 0.2).
-        entropy_coef: PPO entropy bonus (Lizhi ``entropy_coef`` 0.01).
-        max_grad_norm: PPO gradient clipping (Lizhi ``use_grad_clip``: 0.5).
-        lr_decay: PPO linear learning-rate decay to 0 (Lizhi ``use_lr_decay``).
+        ppo_minibatch: PPO minibatch (DRL-code-pytorch ``mini_batch_size`` 64).
+        ppo_epochs: PPO epochs per batch (DRL-code-pytorch ``K_epochs`` 10).
+        gae_lambda: PPO GAE lambda (DRL-code-pytorch ``lamda`` 0.95).
+        clip_epsilon: PPO ratio clip (DRL-code-pytorch ``epsilon`` 0.2).
+        entropy_coef: PPO entropy bonus (DRL-code-pytorch ``entropy_coef`` 0.01).
+        max_grad_norm: PPO gradient clipping (DRL-code-pytorch ``use_grad_clip``: 0.5).
+        lr_decay: PPO linear learning-rate decay to 0 (DRL-code-pytorch ``use_lr_decay``).
         eval_every: env steps between evaluations (Fujimoto ``eval_freq`` 5e3).
         eval_episodes: episodes per evaluation; ``None``: 10 (Fujimoto
             ``eval_episodes``) for return tasks, 50 for success-rate tasks.
@@ -116,6 +119,17 @@ class TrainConfig:
             (our choice: 5, i.e. the last 25k steps at the default ``eval_every``).
         time_limit_s: wall-clock limit of the run; past it the run stops with status
             ``"timeout"`` and its partial result. ``None``: no limit.
+        call_limit_s: per-call time limit of ``revise_state`` / ``intrinsic_reward``; a
+            call past it stops the run with status ``"timeout"`` naming the function and
+            the state. ``None``: max(1 s, 1000x the checker's slowest call); ``inf``: none.
+        memory_limit_mb: resident-memory limit of the training process in MiB; past it
+            the run stops with status ``"failed"`` (error ``memory: ...``) and its partial
+            result. ``None``: no limit (the search and ``lesr train`` set one per worker).
+        max_bad_fraction: the share of states on which a candidate function's output may
+            need a replacement (a non-finite value set to 0, a reward beyond the checker's
+            bound of 100 clamped to it) before the run stops with status ``"invalid"``;
+            judged once the function has seen 1000 states. Every replacement is counted
+            in the result's ``nonfinite_counts``.
         num_threads: torch threads (1: one worker per core).
         lipschitz_mode: the monitor's mode (``"reward"``, ``"return"`` or ``"spectral"``).
         log_dir: where torchrl's logger writes the curves; ``None``: no logger.
@@ -162,12 +176,23 @@ class TrainConfig:
     eval_seed_offset: int = 100
     score_last: int = 5
     time_limit_s: float | None = None
+    call_limit_s: float | None = None
+    memory_limit_mb: float | None = None
+    max_bad_fraction: float = 0.01
     num_threads: int = 1
     lipschitz_mode: str = "reward"
     log_dir: str | None = None
     logger: Literal["csv", "tensorboard", "wandb", "none"] = "csv"
     log_every: int = 1_000
     raise_errors: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden, list):
+            self.hidden = tuple(self.hidden)
+        for f in dataclasses.fields(self):
+            problem = _field_problem(f.name, getattr(self, f.name))
+            if problem:
+                raise ValueError(f"TrainConfig.{f.name}={getattr(self, f.name)!r}: {problem}")
 
     def resolved(self, task: Task) -> TrainConfig:
         """A copy with every ``None`` default filled in for ``task`` and ``algo``."""
@@ -191,6 +216,85 @@ class TrainConfig:
         )
 
 
+# What each field accepts: (kind, lowest value or allowed choices); "int?" etc. also
+# take None. Checked at construction, so a typo'd value fails before any training.
+_FIELD_RULES: dict[str, tuple[str, Any]] = {
+    "algo": ("choice", ("td3", "sac", "ppo")),
+    "steps": ("int", 1),
+    "seed": ("int", 0),
+    "mode": (
+        "choice",
+        ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"),
+    ),
+    "intrinsic_weight": ("float?", None),
+    "random_steps": ("int?", 0),
+    "batch_size": ("int?", 1),
+    "buffer_size": ("int", 1),
+    "hidden": ("ints?", 1),
+    "lr": ("float?", 0.0),
+    "gamma": ("float", 0.0),
+    "tau": ("float", 0.0),
+    "policy_noise": ("float", 0.0),
+    "noise_clip": ("float", 0.0),
+    "expl_noise": ("float", 0.0),
+    "policy_delay": ("int", 1),
+    "loss": ("choice", ("fast", "stock")),
+    "frames_per_batch": ("int", 1),
+    "ppo_minibatch": ("int", 1),
+    "ppo_epochs": ("int", 1),
+    "gae_lambda": ("float", 0.0),
+    "clip_epsilon": ("float", 0.0),
+    "entropy_coef": ("float", 0.0),
+    "max_grad_norm": ("float", 0.0),
+    "lr_decay": ("bool", None),
+    "eval_every": ("int", 0),
+    "eval_episodes": ("int?", 1),
+    "eval_seed_offset": ("int", 0),
+    "score_last": ("int", 1),
+    "time_limit_s": ("float?", 0.0),
+    "call_limit_s": ("float?", 0.0),
+    "memory_limit_mb": ("float?", 1.0),
+    "max_bad_fraction": ("float", 0.0),
+    "num_threads": ("int", 1),
+    "lipschitz_mode": ("choice", ("reward", "return", "spectral")),
+    "log_dir": ("str?", None),
+    "logger": ("choice", ("csv", "tensorboard", "wandb", "none")),
+    "log_every": ("int", 1),
+    "raise_errors": ("bool", None),
+}
+
+
+def _field_problem(name: str, value: Any) -> str:
+    """Why ``value`` is not a valid ``TrainConfig.<name>`` ("" when it is)."""
+    kind, rule = _FIELD_RULES.get(name, ("any", None))
+    if kind.endswith("?"):
+        if value is None:
+            return ""
+        kind = kind[:-1]
+    if kind == "choice":
+        return "" if value in rule else f"must be one of {', '.join(rule)}"
+    if kind == "bool":
+        return "" if isinstance(value, bool) else "must be true or false"
+    if kind == "str":
+        return "" if isinstance(value, str) else "must be a string"
+    if kind == "ints":
+        ok = isinstance(value, tuple) and value and all(_is_int(v) and v >= rule for v in value)
+        return "" if ok else "must be a list of positive layer sizes, e.g. [256, 256]"
+    if kind == "int":
+        if not _is_int(value):
+            return "must be an integer"
+    elif kind == "float":
+        if not (_is_int(value) or isinstance(value, float)) or value != value:
+            return "must be a number"
+    else:
+        return ""
+    return "" if rule is None or value >= rule else f"must be >= {rule}"
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 class _Diverged(Exception):
     def __init__(self, step: int, what: str):
         super().__init__(f"non-finite {what} at step {step}")
@@ -201,27 +305,45 @@ class _TimedOut(Exception):
     pass
 
 
+class _Invalid(Exception):
+    pass
+
+
+# States a candidate function must have seen before its share of replaced values is
+# judged (the first steps of a run may well be odd ones).
+_BAD_FRACTION_MIN_STATES = 1000
+
+
 def train(
     task: Task | str,
     code: CheckedCode | str | None,
     config: TrainConfig | None = None,
     *,
     progress: ProgressFn | None = None,
+    on_eval: Callable[[int, float], None] | None = None,
 ) -> CandidateResult:
     """Train one pair of functions (or the baseline) and return its result record.
 
     Never raises for the candidate's own failure: a pair rejected by the checker gives
     status ``"invalid"``, a function that breaks during training ``"failed"`` (with
     the error text), non-finite losses ``"diverged"`` (with the step), the wall-clock
-    limit ``"timeout"`` (partial result kept).
+    limit or a call past ``call_limit_s`` ``"timeout"``, the memory limit ``"failed"``
+    (``memory: ...``), too many out-of-bound values ``"invalid"``; the partial result
+    is kept in every case.
+
+    This runs in the calling process: the per-call and memory limits are enforced by a
+    watchdog thread (:mod:`lesr_torchrl.watchdog`), which cannot stop a call stuck in
+    one C function or survive a segfault. ``lesr train`` and the search's local
+    workers run it in a child process, which contains those too.
 
     Args:
         task: a task or its registry id.
         code: a :class:`CheckedCode`, module source (checked here with
             ``check_code``), or ``None`` for the baseline.
         config: the hyperparameters (defaults: the references').
-        progress: called after each collector batch with
-            ``(step, total_steps, steps_per_s, last_score)``.
+        progress: called after each collector batch (and every few hundred
+            evaluation steps) with ``(step, total_steps, steps_per_s, last_score)``.
+        on_eval: called with ``(step, score)`` after each evaluation.
 
     Examples:
         >>> cfg = TrainConfig(steps=300, random_steps=100, eval_every=150, eval_episodes=1)
@@ -256,9 +378,33 @@ def train(
         result.config["mode"] = "baseline"
     threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
-    run = _Run(task, code, config, result, start, progress)
+    run = _Run(task, code, config, result, start, progress, on_eval)
+    from lesr_torchrl.transforms import CandidateFunctionError, CandidateTimeoutError
+    from lesr_torchrl.watchdog import CallTimeout, MemoryLimitExceeded, memory_limit
+
+    guard = memory_limit(config.memory_limit_mb)
     try:
-        run.execute()
+        with guard:
+            run.execute()
+    except CandidateTimeoutError as err:
+        result.status = "timeout"
+        result.error = str(err)
+    except CallTimeout:  # fired just as a call returned: the call still overran
+        result.status = "timeout"
+        result.error = (
+            f"a candidate function call ran past its per-call limit "
+            f"({config.call_limit_s or 'derived'} s) and was stopped"
+        )
+    except MemoryLimitExceeded:
+        result.status = "failed"
+        result.error = (
+            f"memory: the training process used {guard.details.get('rss_mb', 0):.0f} MiB, "
+            f"past its limit of {config.memory_limit_mb:g} MiB (memory_limit_mb); a candidate "
+            "function that keeps state between calls, or a replay buffer too large for it"
+        )
+    except _Invalid as err:
+        result.status = "invalid"
+        result.error = str(err)
     except _Diverged as err:
         result.status = "diverged"
         result.diverged_step = err.step
@@ -267,8 +413,6 @@ def train(
         result.status = "timeout"
         result.error = f"wall-clock limit of {config.time_limit_s} s reached"
     except Exception as err:  # the candidate's failure, reported not raised
-        from lesr_torchrl.transforms import CandidateFunctionError
-
         if config.raise_errors and not isinstance(err, CandidateFunctionError):
             raise
         result.status = "failed"
@@ -289,9 +433,9 @@ def train(
 class _Run:
     """State of one run, so that a partial result survives any way the loop ends."""
 
-    def __init__(self, task, code, config: TrainConfig, result, start, progress):
+    def __init__(self, task, code, config: TrainConfig, result, start, progress, on_eval=None):
         self.task, self.code, self.cfg, self.result = task, code, config, result
-        self.start, self.progress_fn = start, progress
+        self.start, self.progress_fn, self.on_eval = start, progress, on_eval
         self.env = self.eval_env = self.collector = self.monitor = self.logger = None
         self.parts = None
         self.frames = 0
@@ -313,7 +457,9 @@ class _Run:
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
-        kwargs = dict(mode=cfg.mode, intrinsic_weight=cfg.intrinsic_weight)
+        kwargs = dict(
+            mode=cfg.mode, intrinsic_weight=cfg.intrinsic_weight, call_limit=cfg.call_limit_s
+        )
         self.env = make_env(self.task, self.code, seed=cfg.seed, **kwargs)
         self.eval_env = make_env(
             self.task, self.code, seed=cfg.seed + cfg.eval_seed_offset, **kwargs
@@ -483,6 +629,7 @@ class _Run:
                 next_eval += cfg.eval_every
             self._report()
             self._check_time()
+            self._check_bounds()
             if self.frames >= cfg.steps:
                 break
 
@@ -509,6 +656,7 @@ class _Run:
                     next_eval += cfg.eval_every
             self._report()
             self._check_time()
+            self._check_bounds()
             if self.frames >= cfg.steps:
                 break
 
@@ -548,18 +696,42 @@ class _Run:
         # evaluation: each evaluation plays the same start states.
         env.set_seed(cfg.seed + cfg.eval_seed_offset)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            for ext, intr, hit in _play_episodes(env, policy, cfg.eval_episodes, success):
+            episodes = _play_episodes(env, policy, cfg.eval_episodes, success, ping=self._report)
+            for ext, intr, hit in episodes:
                 ext_returns.append(ext)
                 int_returns.append(intr)
                 scores.append(hit if success else ext)
         score = sum(scores) / len(scores)
         self.last_score = score
         self.result.eval_curve.append((self.frames, score))
+        if self.on_eval is not None:
+            self.on_eval(self.frames, score)
         self.result.episode_stats["eval_extrinsic_return"] = sum(ext_returns) / len(ext_returns)
         self.result.episode_stats["eval_intrinsic_return"] = sum(int_returns) / len(int_returns)
         if self.logger is not None:
             self.logger.log_scalar("eval/score", score, step=self.frames)
         _log.info("%s step %d: eval score %.4g", self.task.id, self.frames, score)
+
+    def _check_bounds(self) -> None:
+        """Stop with status invalid once too many states needed a replaced value."""
+        from lesr_torchrl.transforms.factory import _callers
+
+        for caller in _callers(self.env):
+            if caller.states < _BAD_FRACTION_MIN_STATES:
+                continue
+            fraction = caller.bad_fraction()
+            if fraction > self.cfg.max_bad_fraction:
+                what = (
+                    f"was not finite in float32 or beyond the reward bound of {caller.bound:g}"
+                    if caller.out_dim is None
+                    else "was not finite in float32"
+                )
+                raise _Invalid(
+                    f"{caller.name}: on {fraction:.1%} of the {caller.states} states seen "
+                    f"its output {what} (replaced and counted; the limit is "
+                    f"{self.cfg.max_bad_fraction:.1%}, max_bad_fraction). The checked states "
+                    "gave sound values; states reached in training do not."
+                )
 
     def _check_time(self) -> None:
         limit = self.cfg.time_limit_s
@@ -596,9 +768,21 @@ class _Run:
             )
         counts: dict[str, int] = {}
         if self.env is not None:
-            from lesr_torchrl.transforms import nonfinite_counts
+            from lesr_torchrl.transforms.factory import _callers, nonfinite_counts
 
             counts.update(nonfinite_counts(self.env))
+            callers = _callers(self.env)
+            if callers:
+                # The run-time bounds this run applied, and how often they bit.
+                stats["bounds"] = {
+                    "call_limit_s": callers[0].call_limit_s,
+                    "reward_bound": max(c.bound for c in callers if c.out_dim is None)
+                    if any(c.out_dim is None for c in callers)
+                    else None,
+                    "max_bad_fraction": self.cfg.max_bad_fraction,
+                    "bad_fraction": {c.name: c.bad_fraction() for c in callers},
+                    "states": {c.name: c.states for c in callers},
+                }
         counts["loss"] = self.nonfinite_losses
         r.nonfinite_counts = counts
         if self.monitor is not None:
@@ -623,7 +807,13 @@ class _Run:
 _EVAL_MAX_STEPS = 100_000
 
 
-def _play_episodes(env, policy, episodes: int, success: bool) -> list[tuple[float, float, float]]:
+# Evaluation steps between two progress reports (a heartbeat for the executor).
+_EVAL_PING_STEPS = 500
+
+
+def _play_episodes(
+    env, policy, episodes: int, success: bool, ping: Callable[[], None] | None = None
+) -> list[tuple[float, float, float]]:
     """``(extrinsic return, intrinsic return, success)`` of ``episodes`` episodes played
     one after the other from a reset, ``policy`` writing ``"action"`` in place.
 
@@ -632,12 +822,17 @@ def _play_episodes(env, policy, episodes: int, success: bool) -> list[tuple[floa
     ``step_and_maybe_reset`` starts each next episode where the last one ended.
     Nothing is stored or stacked, which takes ~25% off an evaluation step.
     ``success`` is the episode's maximum of ``("next", "success")`` (0 without it).
+    ``ping`` is called every ``_EVAL_PING_STEPS`` steps (progress, a heartbeat).
     """
     out: list[tuple[float, float, float]] = []
     td = env.reset()
+    steps = 0
     for _ in range(episodes):
         ext = intr = hit = 0.0
         for _ in range(_EVAL_MAX_STEPS):
+            steps += 1
+            if ping is not None and steps % _EVAL_PING_STEPS == 0:
+                ping()
             policy(td)
             step, td = env.step_and_maybe_reset(td)
             nxt = step.get("next")

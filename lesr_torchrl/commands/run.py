@@ -217,7 +217,23 @@ def register(subparsers) -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="SECONDS",
-        help="wall-clock limit of one training (default: none)",
+        help="wall-clock limit of one training; 0 for none (default: from its budget, 5x "
+        "the time at 130 steps/s, at least 600 s)",
+    )
+    a(
+        "--heartbeat-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop a training whose worker reports no progress for this long, recorded as "
+        f"hung (default: {d.heartbeat_timeout_s:g})",
+    )
+    a(
+        "--worker-memory-mb",
+        type=float,
+        default=None,
+        metavar="MIB",
+        help=f"resident-memory limit of each training (default: {d.worker_memory_mb:g})",
     )
     a(
         "--train-set",
@@ -249,10 +265,30 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--resume",
         default=None,
         metavar="DIR",
-        help="continue an interrupted run (its config.json decides; other options are ignored)",
+        help="continue an interrupted run as its config.json says; only --llm, --model, "
+        "--base-url and --max-llm-tokens may change",
     )
     parser.set_defaults(func=run)
+    # What each option is when not given, to tell which ones --resume would ignore.
+    parser.set_defaults(_defaults={a.dest: a.default for a in parser._actions})
     return parser
+
+
+# The options --resume accepts besides the directory (the LLM may change on resume).
+_RESUME_OPTIONS = {"resume", "llm", "model", "base_url", "max_llm_tokens", "func", "command"}
+_RESUME_OPTIONS |= {"verbose", "_defaults"}
+
+
+def _llm_options(args: argparse.Namespace) -> dict:
+    return {
+        k: v
+        for k, v in (
+            ("model", args.model),
+            ("base_url", args.base_url),
+            ("max_llm_tokens", args.max_llm_tokens),
+        )
+        if v is not None
+    }
 
 
 def _value(text: str):
@@ -272,17 +308,9 @@ def config_from_args(args: argparse.Namespace):
     for item in args.train_set:
         key, sep, value = item.partition("=")
         if not sep:
-            raise SystemExit(f"lesr run: --train-set {item!r} must be KEY=VALUE")
+            raise ValueError(f"--train-set {item!r} must be KEY=VALUE")
         train[key.strip()] = _value(value.strip())
-    llm_options = {
-        k: v
-        for k, v in (
-            ("model", args.model),
-            ("base_url", args.base_url),
-            ("max_llm_tokens", args.max_llm_tokens),
-        )
-        if v is not None
-    }
+    llm_options = _llm_options(args)
     return SearchConfig.from_preset(
         args.preset,
         task=args.task,
@@ -308,10 +336,20 @@ def config_from_args(args: argparse.Namespace):
         num_gpus=args.num_gpus,
         max_retries_per_slot=args.max_retries,
         candidate_timeout_s=args.candidate_timeout,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        worker_memory_mb=args.worker_memory_mb,
         out=args.out,
         runs_root=args.runs_root,
         train_overrides=train or None,
         task_files=args.task_file or None,
+    )
+
+
+def _ignored_with_resume(args: argparse.Namespace, parser_defaults: dict) -> list[str]:
+    return sorted(
+        "--" + k.replace("_", "-")
+        for k, v in vars(args).items()
+        if k not in _RESUME_OPTIONS and v != parser_defaults.get(k)
     )
 
 
@@ -323,21 +361,49 @@ def run(args: argparse.Namespace) -> int:
     from lesr_torchrl.search import resume, run_search
 
     console = Console(stderr=True)
+
+    def say(text: str, style: str | None = "red") -> None:
+        # Error text may quote candidate code or a server's answer: never markup.
+        console.print(text, style=style, markup=False, highlight=False, soft_wrap=True)
+
     # The search's stage and candidate lines are the plain-log progress view.
     logging.getLogger("lesr_torchrl.search").setLevel(logging.INFO)
     try:
         if args.resume:
-            run_dir = resume(args.resume)
+            extra = _ignored_with_resume(args, getattr(args, "_defaults", {}))
+            if extra:
+                say(
+                    f"lesr run: --resume continues the run as its config.json says; "
+                    f"{', '.join(extra)} cannot change it (only --llm, --model, --base-url, "
+                    "--max-llm-tokens can)"
+                )
+                return 2
+            run_dir = resume(args.resume, llm=args.llm, llm_options=_llm_options(args) or None)
         else:
-            run_dir = run_search(config_from_args(args))
+            from lesr_torchrl.search import _validate
+
+            config = config_from_args(args)
+            _validate(config)  # a typo fails on one line before the notice below
+            if (config.llm or _default_llm()) == "offline":
+                say(
+                    "lesr run: the offline proposer writes the code (no LLM is used; set "
+                    "ANTHROPIC_API_KEY or pass --llm for one)",
+                    style="yellow",
+                )
+            run_dir = run_search(config)
     except (ValueError, FileExistsError, FileNotFoundError, KeyError) as err:
-        console.print(f"[red]lesr run:[/red] {err}")
+        say(f"lesr run: {err.args[0] if isinstance(err, KeyError) and err.args else err}")
         return 2
     except (LLMError, KeyboardInterrupt) as err:
+        notes = getattr(err, "__notes__", [])
+        if not notes and isinstance(err, LLMError):
+            # Raised while building the backend: nothing was written.
+            say(f"lesr run: {err}")
+            return 2
         what = "interrupted" if isinstance(err, KeyboardInterrupt) else f"the LLM failed: {err}"
-        console.print(f"[red]lesr run: {what}[/red]")
-        for note in getattr(err, "__notes__", []):
-            console.print(note)
+        say(f"lesr run: {what}")
+        for note in notes:
+            say(note, style=None)
         return 130 if isinstance(err, KeyboardInterrupt) else 1
     import json
 
@@ -345,5 +411,16 @@ def run(args: argparse.Namespace) -> int:
     out = Console()
     if summary_path.exists():
         out.print(final_table(json.loads(summary_path.read_text(encoding="utf-8"))))
-    out.print(f"run directory: {run_dir}  (report: {run_dir / 'report.md'})")
+    out.print(
+        f"run directory: {run_dir}  (report: {run_dir / 'report.md'})",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
     return 0
+
+
+def _default_llm() -> str:
+    from lesr_torchrl.llm import default_llm_spec
+
+    return default_llm_spec()

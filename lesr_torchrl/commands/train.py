@@ -26,7 +26,10 @@ examples:
 """
 
 # Fields given their own option names (or handled by the command itself).
-_SKIP = {"algo", "steps", "seed", "log_dir"}
+_SKIP = {"algo", "steps", "seed", "log_dir", "memory_limit_mb"}
+# Each seed trains in a child process watched from here (see lesr_torchrl.executors).
+_HEARTBEAT_S = 300.0
+_MEMORY_MB = 8192.0
 # Types of the fields whose default is None (the algorithm's reference default).
 _NONE_TYPES = {
     "intrinsic_weight": float,
@@ -36,6 +39,7 @@ _NONE_TYPES = {
     "lr": float,
     "eval_episodes": int,
     "time_limit_s": float,
+    "call_limit_s": float,
 }
 _CHOICES = {
     "loss": ("fast", "stock"),
@@ -46,7 +50,8 @@ _CHOICES = {
 
 
 def _field_help(doc: str) -> dict[str, str]:
-    """``name -> text`` from the ``Args:`` block of a Google-style docstring."""
+    """``name -> text`` from the ``Args:`` block of a Google-style docstring, as plain
+    text (the docstring's ``literal`` and :role:`x` markup removed)."""
     helps: dict[str, str] = {}
     name = None
     in_args = False
@@ -64,7 +69,13 @@ def _field_help(doc: str) -> dict[str, str]:
             helps[name] += " " + line.strip()
         elif line.strip():
             break
-    return {k: v.replace("%", "%%") for k, v in helps.items()}
+    return {k: _plain(v).replace("%", "%%") for k, v in helps.items()}
+
+
+def _plain(text: str) -> str:
+    """RST inline markup as plain text: ``x`` -> x, :class:`~a.B` -> B."""
+    text = re.sub(r":\w+:`~?([^`]*?)`", lambda m: m.group(1).rsplit(".", 1)[-1], text)
+    return text.replace("``", "")
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -93,6 +104,35 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds to train")
     parser.add_argument(
         "--out", metavar="DIR", help="output directory (default: runs/train-<task>-<stamp>)"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="seeds trained at once, each in its own process (default: 1)",
+    )
+    parser.add_argument(
+        "--task-file",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="register the tasks of a TOML/JSON task file first (repeatable)",
+    )
+    parser.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=_HEARTBEAT_S,
+        metavar="SECONDS",
+        help="stop a seed whose process reports no progress for this long (default: "
+        f"{_HEARTBEAT_S:g})",
+    )
+    parser.add_argument(
+        "--worker-memory-mb",
+        type=float,
+        default=_MEMORY_MB,
+        metavar="MIB",
+        help=f"resident-memory limit of each seed's process (default: {_MEMORY_MB:g})",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     helps = _field_help(TrainConfig.__doc__ or "")
@@ -130,6 +170,28 @@ def _overrides(args: argparse.Namespace) -> dict:
     return out
 
 
+def _fail(console, message: str) -> int:
+    console.print(f"lesr train: {message}", markup=False, highlight=False, soft_wrap=True)
+    return 2
+
+
+def _one_line(text: str, limit: int = 400) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _read_code(console, path_text: str) -> str | None:
+    path = Path(path_text)
+    if not path.is_file():
+        _fail(console, f"--code {path_text}: no such file")
+        return None
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        _fail(console, f"--code {path_text}: not UTF-8 text (byte {err.start}); save it as UTF-8")
+        return None
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import statistics
@@ -144,36 +206,72 @@ def run(args: argparse.Namespace) -> int:
     )
     from rich.table import Table
 
-    from lesr_torchrl.tasks import get_task
-    from lesr_torchrl.train import TrainConfig, save_result, train
+    from lesr_torchrl.executors import LocalExecutor, TaskFailure, run_candidate
+    from lesr_torchrl.results import CandidateResult
+    from lesr_torchrl.tasks import get_task, load_task_file
+    from lesr_torchrl.train import TrainConfig, save_result
 
     console = Console(stderr=True)
+    # Everything a person typed is checked before anything is written.
     try:
+        for path in args.task_file:
+            load_task_file(path, overwrite=True)
         task = get_task(args.task)
-    except KeyError as err:
-        console.print(f"[red]{err.args[0] if err.args else err}[/red]")
-        return 2
+    except (KeyError, ValueError, OSError) as err:
+        return _fail(console, str(err.args[0] if err.args else err))
+    if len(set(args.seeds)) != len(args.seeds):
+        return _fail(console, f"--seeds {' '.join(map(str, args.seeds))}: a seed is repeated")
+    if args.workers < 1:
+        return _fail(console, f"--workers {args.workers}: must be >= 1")
+    for name in ("heartbeat_timeout", "worker_memory_mb"):
+        value = getattr(args, name)
+        if not value > 0:
+            return _fail(console, f"--{name.replace('_', '-')} {value:g}: must be > 0")
+    overrides = _overrides(args)
+    overrides["memory_limit_mb"] = args.worker_memory_mb
+    configs = []
+    for seed in args.seeds:
+        try:
+            configs.append(TrainConfig(algo=args.algo, steps=args.steps, seed=seed, **overrides))
+        except ValueError as err:
+            message = _flag_message(str(err).replace("TrainConfig.", "--"))
+            return _fail(console, message.replace("--seed ", "--seeds ", 1))
     code = None
     if args.code:
         from lesr_torchrl.codegen import check_answer
 
-        path = Path(args.code)
-        if not path.is_file():
-            console.print(f"[red]--code {args.code}: no such file[/red]")
+        text = _read_code(console, args.code)
+        if text is None:
             return 2
-        verdict = check_answer(path.read_text(), task)
+        verdict = check_answer(text, task)
         if not verdict.accepted:
-            console.print(
-                f"[red]{args.code} was rejected ({verdict.stage}):[/red]\n{verdict.reason}"
-            )
+            console.print(f"{args.code} was rejected ({verdict.stage}):", style="red", markup=False)
+            console.print(verdict.reason, markup=False, highlight=False)
             return 2
         code = verdict.checked
     out = Path(args.out or f"runs/train-{task.id}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     if code is not None:
-        (out / "code.py").write_text(code.code)
-    overrides = _overrides(args)
-    results = []
+        (out / "code.py").write_text(code.code, encoding="utf-8")
+    payloads = []
+    for cfg in configs:
+        fields = dataclasses.asdict(cfg)
+        fields["log_dir"] = str(out / f"seed_{cfg.seed}")
+        payloads.append(
+            {
+                "task": task.id,
+                "task_def": task.to_dict(),
+                "checked": dataclasses.asdict(code) if code is not None else None,
+                "config": fields,
+            }
+        )
+    executor = LocalExecutor(
+        args.workers,
+        heartbeat_s=args.heartbeat_timeout,
+        # The trainer stops itself at memory_limit_mb with its partial result; the
+        # executor kills the process only if that fails.
+        memory_mb=args.worker_memory_mb * 1.25,
+    )
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -182,38 +280,52 @@ def run(args: argparse.Namespace) -> int:
         TextColumn("score {task.fields[score]}"),
         TimeRemainingColumn(),
     )
+    results: dict[int, CandidateResult] = {}
+    curves: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(configs))}
     with Progress(*columns, console=console, disable=args.no_progress) as bar:
-        for seed in args.seeds:
-            cfg = TrainConfig(
-                algo=args.algo,
-                steps=args.steps,
-                seed=seed,
-                log_dir=str(out / f"seed_{seed}"),
-                **overrides,
+        tids = [
+            bar.add_task(
+                f"{task.id} {args.algo} seed {cfg.seed}", total=args.steps, rate=0.0, score="-"
             )
-            tid = bar.add_task(
-                f"{task.id} {args.algo} seed {seed}", total=args.steps, rate=0.0, score="-"
-            )
+            for cfg in configs
+        ]
 
-            def progress(step, total, rate, score, tid=tid):
-                shown = "-" if score != score else f"{score:.4g}"
-                bar.update(tid, completed=step, rate=rate, score=shown)
-
-            result = train(task, code, cfg, progress=progress)
-            save_result(result, out / f"seed_{seed}")
-            results.append(result)
-            if result.status != "ok":
-                console.print(
-                    f"[yellow]seed {seed}: {result.status}[/yellow] {result.error[-2000:]}"
+        def progress(index: int, info: dict) -> None:
+            if "eval" in info:
+                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+            if "steps" in info:
+                score = info.get("score")
+                shown = "-" if score is None or score != score else f"{score:.4g}"
+                bar.update(
+                    tids[index], completed=info["steps"], rate=info.get("sps", 0.0), score=shown
                 )
+
+        jobs = [{"payload": p} for p in payloads]
+        for index, outcome in executor.map(run_candidate, jobs, on_progress=progress):
+            cfg = configs[index]
+            if isinstance(outcome, TaskFailure):
+                result = _failed_result(task.id, cfg, outcome, curves[index])
+            else:
+                result = CandidateResult.from_dict(outcome)
+            save_result(result, out / f"seed_{cfg.seed}")
+            results[index] = result
+            if result.status != "ok":
+                bar.console.print(
+                    f"seed {cfg.seed}: {result.status}: {_one_line(result.error)}",
+                    style="yellow",
+                    markup=False,
+                    highlight=False,
+                    soft_wrap=True,
+                )
+    ordered = [results[i] for i in range(len(configs))]
     table = Table(
         title=f"{task.id} · {args.algo} · {'pair ' + args.code if args.code else 'baseline'}"
     )
     for col in ("seed", "status", "score", "steps", "wall time (s)"):
         table.add_column(col, justify="right")
-    for r in results:
+    for r in ordered:
         table.add_row(str(r.seed), r.status, f"{r.score:.4g}", str(r.steps), f"{r.wall_time_s:.0f}")
-    scores = [r.score for r in results if r.score == r.score]
+    scores = [r.score for r in ordered if r.score == r.score]
     mean = statistics.fmean(scores) if scores else float("nan")
     std = statistics.pstdev(scores) if len(scores) > 1 else 0.0
     table.add_row("all", "", f"{mean:.4g} ± {std:.3g}", "", "", style="bold")
@@ -223,12 +335,41 @@ def run(args: argparse.Namespace) -> int:
         "algo": args.algo,
         "code": args.code,
         "seeds": list(args.seeds),
-        "scores": [r.score for r in results],
-        "statuses": [r.status for r in results],
+        "scores": [r.score for r in ordered],
+        "statuses": [r.status for r in ordered],
         "score_mean": mean,
         "score_std": std,
         "metric": task.metric,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    console.print(f"results in {out}")
-    return 0 if all(r.status == "ok" for r in results) else 1
+    console.print(f"results in {out}", markup=False, highlight=False)
+    return 0 if all(r.status == "ok" for r in ordered) else 1
+
+
+def _flag_message(message: str) -> str:
+    """``--eval_every='abc': ...`` as the flag a person typed: ``--eval-every 'abc': ...``."""
+    m = re.match(r"^--(\w+)=(.*?): (.*)$", message)
+    if not m:
+        return message
+    return f"--{m.group(1).replace('_', '-')} {m.group(2)}: {m.group(3)}"
+
+
+def _failed_result(task_id: str, cfg, failure, curve: list[tuple[int, float]]):
+    """The record of a seed whose process ended without one: the curve it reported."""
+    from lesr_torchrl.results import CandidateResult
+
+    status = "timeout" if failure.kind in ("timeout", "hung") else "failed"
+    result = CandidateResult(
+        task=task_id,
+        algo=cfg.algo,
+        seed=cfg.seed,
+        status=status,
+        error=failure.error,
+        eval_curve=list(curve),
+        steps=curve[-1][0] if curve else 0,
+        config=dataclasses.asdict(cfg),
+    )
+    if curve:
+        last = [s for _, s in curve][-cfg.score_last :]
+        result.score = sum(last) / len(last)
+    return result

@@ -123,6 +123,7 @@ _OPTIONS = frozenset(
     {
         "api_key",
         "base_url",
+        "connect_retry_s",
         "max_concurrency",
         "max_features",
         "max_llm_tokens",

@@ -28,7 +28,13 @@ from lesr_torchrl.llm.base import (
 )
 from lesr_torchrl.llm.transcript import TranscriptWriter, request_hash
 
-__all__ = ["BaseLLM", "estimate_prompt_tokens", "retry_after_s"]
+__all__ = [
+    "CONNECT_RETRY_S",
+    "BaseLLM",
+    "ConnectionRetries",
+    "estimate_prompt_tokens",
+    "retry_after_s",
+]
 
 _log = logging.getLogger("lesr_torchrl.llm")
 
@@ -51,6 +57,39 @@ def estimate_prompt_tokens(request: Request) -> int:
     return int(math.ceil(chars / _CHARS_PER_TOKEN)) + _TOKENS_PER_MESSAGE * (
         len(request.messages) + 1
     )
+
+
+# Seconds a request keeps retrying connection failures (DNS, refused, reset) before it
+# gives up: long enough for a brief network blip, short enough that a machine with no
+# network hears so within half a minute instead of after the whole backoff schedule.
+CONNECT_RETRY_S = 30.0
+
+
+class ConnectionRetries:
+    """The time budget of one request's connection-failure retries.
+
+    Args:
+        budget_s: total seconds from the first connection failure within which
+            retries are made.
+
+    Examples:
+        >>> clock = ConnectionRetries(30.0)
+        >>> clock.allows(5.0, now=100.0), clock.allows(20.0, now=110.0)
+        (True, True)
+        >>> clock.allows(5.0, now=127.0)
+        False
+    """
+
+    def __init__(self, budget_s: float = CONNECT_RETRY_S):
+        self.budget_s = float(budget_s)
+        self.first: float | None = None
+
+    def allows(self, wait_s: float, *, now: float | None = None) -> bool:
+        """Whether a retry after ``wait_s`` more seconds still ends within the budget."""
+        now = time.monotonic() if now is None else now
+        if self.first is None:
+            self.first = now
+        return now + wait_s - self.first <= self.budget_s
 
 
 def retry_after_s(headers: Any) -> float | None:

@@ -26,7 +26,7 @@ from typing import Any
 
 import anthropic
 
-from lesr_torchrl.llm._common import BaseLLM, retry_after_s
+from lesr_torchrl.llm._common import CONNECT_RETRY_S, BaseLLM, ConnectionRetries, retry_after_s
 from lesr_torchrl.llm.base import Completion, LLMError, PermanentLLMError, Request
 
 __all__ = ["AnthropicLLM", "DEFAULT_MODEL", "PRICES_USD_PER_MTOK", "price_of"]
@@ -96,6 +96,9 @@ class AnthropicLLM(BaseLLM):
         retry_cap_s: longest backoff step in seconds.
         max_retry_after_s: the longest ``retry-after`` wait honoured; longer ones are
             cut to this.
+        connect_retry_s: connection failures (DNS, refused, reset) are retried for at
+            most this many seconds per request, then the request fails naming the
+            base URL (default 30).
         max_concurrency: requests of one ``complete_many`` in flight at once.
         max_llm_tokens: token budget (see :class:`~lesr_torchrl.llm._common.BaseLLM`).
         transcript: transcript path to append to.
@@ -120,6 +123,7 @@ class AnthropicLLM(BaseLLM):
         retry_base_s: float = 1.0,
         retry_cap_s: float = 60.0,
         max_retry_after_s: float = 600.0,
+        connect_retry_s: float = CONNECT_RETRY_S,
         max_concurrency: int = 6,
         max_llm_tokens: int | None = None,
         transcript: str | os.PathLike[str] | None = None,
@@ -147,6 +151,7 @@ class AnthropicLLM(BaseLLM):
         self.retry_base_s = float(retry_base_s)
         self.retry_cap_s = float(retry_cap_s)
         self.max_retry_after_s = float(max_retry_after_s)
+        self.connect_retry_s = float(connect_retry_s)
         self._rng = random.Random()
         self._client = anthropic.Anthropic(
             api_key=api_key,
@@ -174,6 +179,7 @@ class AnthropicLLM(BaseLLM):
             # Not a keyword of this SDK's messages.create; sent in the body as is.
             kwargs["extra_body"] = {"temperature": self.temperature}
         last = ""
+        connection = ConnectionRetries(self.connect_retry_s)
         for attempt in range(self.max_retries + 1):
             try:
                 msg = self._client.messages.create(**kwargs)
@@ -194,6 +200,13 @@ class AnthropicLLM(BaseLLM):
             except anthropic.APIConnectionError as err:
                 wait = self._backoff_s(attempt)
                 last = f"connection failed ({err.message})"
+                if not connection.allows(wait):
+                    raise LLMError(
+                        f"cannot reach the Anthropic API at {self._client.base_url} "
+                        f"({_cause(err)}; retried for {self.connect_retry_s:g} s): check the "
+                        "network, a proxy (HTTPS_PROXY) or ANTHROPIC_BASE_URL / --base-url; "
+                        "everything answered so far is kept"
+                    ) from err
             else:
                 text = "".join(
                     getattr(block, "text", "")
@@ -261,3 +274,10 @@ class AnthropicLLM(BaseLLM):
         if status == 402:
             return f"the account cannot pay for the request (402: {detail}): check billing"
         return f"the API refused the request (HTTP {status}: {detail}); retrying cannot fix it"
+
+
+def _cause(err: BaseException) -> str:
+    """The innermost cause of a connection error, e.g. the DNS lookup's failure."""
+    while err.__cause__ is not None:
+        err = err.__cause__
+    return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__

@@ -255,6 +255,10 @@ class ReplayThenLive:
     Args:
         transcript_path: the run's ``llm_transcript.jsonl`` (may not exist yet).
         live: the live backend (made with ``transcript=transcript_path``).
+        prompt_only: match on the system prompt and messages alone, as
+            :class:`ReplayLLM` does: for a resume on another backend than the one
+            that answered (``lesr run --resume DIR --llm SPEC``), whose model and
+            parameters differ from the recorded ones.
 
     Examples:
         >>> import tempfile, os
@@ -268,12 +272,19 @@ class ReplayThenLive:
         (True, 1)
     """
 
-    def __init__(self, transcript_path: str | os.PathLike[str], live: BaseLLM):
+    def __init__(
+        self, transcript_path: str | os.PathLike[str], live: BaseLLM, *, prompt_only: bool = False
+    ):
         self.transcript_path = Path(transcript_path)
         self.live = live
         self.name = f"{live.name}+resume"
+        self.prompt_only = prompt_only
+        self._live_occurrences: Counter[str] = Counter()
         records = read_transcript(self.transcript_path) if self.transcript_path.exists() else []
-        self._index = _Index(records, lambda r: r.get("request_hash", ""))
+        if prompt_only:
+            self._index = _Index(records, _record_prompt_hash)
+        else:
+            self._index = _Index(records, lambda r: r.get("request_hash", ""))
         self._occurrences: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._replayed = 0
@@ -300,12 +311,17 @@ class ReplayThenLive:
         with self._lock:
             for i, req in enumerate(requests):
                 key = self.live.request_hash(req)
-                occ = self._occurrences[key]
-                self._occurrences[key] += 1
-                rec = self._index.get(key, occ)
+                match = prompt_hash(req) if self.prompt_only else key
+                occ = self._occurrences[match]
+                self._occurrences[match] += 1
+                rec = self._index.get(match, occ)
                 if rec is not None:
                     results[i] = _completion_from(rec, self.live.name)
                     self._replayed += 1
+                elif self.prompt_only:
+                    # The live backend's own occurrence of its request, for its records.
+                    live_jobs.append((i, req, key, self._live_occurrences[key]))
+                    self._live_occurrences[key] += 1
                 else:
                     live_jobs.append((i, req, key, occ))
         if live_jobs:
@@ -333,8 +349,12 @@ class ReplayThenLive:
     def _forget(self, jobs: list[tuple[int, Request, str, int]]) -> None:
         # A refused batch was not asked: its occurrences are free again.
         with self._lock:
-            for _, _, key, _ in jobs:
-                self._occurrences[key] -= 1
+            for _, req, key, _ in jobs:
+                if self.prompt_only:
+                    self._occurrences[prompt_hash(req)] -= 1
+                    self._live_occurrences[key] -= 1
+                else:
+                    self._occurrences[key] -= 1
 
     def usage_totals(self) -> dict[str, int]:
         """The live backend's totals plus the requests served from the transcript."""

@@ -12,10 +12,12 @@ stay available to compose alone) in a :class:`LesrEnv`.
 
 from __future__ import annotations
 
-from lesr_torchrl.transforms._functions import CandidateFunctionError
+from lesr_torchrl.transforms._functions import CandidateFunctionError, CandidateTimeoutError
 from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.factory import (
     MODES,
+    bad_value_fraction,
+    call_limit_s,
     lesr_transforms,
     make_env,
     nonfinite_counts,
@@ -27,12 +29,15 @@ from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 __all__ = [
     "MODES",
     "CandidateFunctionError",
+    "CandidateTimeoutError",
     "IntrinsicReward",
     "LesrCompose",
     "LesrEnv",
     "LesrTransform",
     "SourceState",
     "StateRepresentation",
+    "bad_value_fraction",
+    "call_limit_s",
     "lesr_transforms",
     "make_env",
     "nonfinite_counts",

@@ -36,7 +36,15 @@ from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
-__all__ = ["MODES", "lesr_transforms", "make_env", "nonfinite_counts", "policy_key"]
+__all__ = [
+    "MODES",
+    "bad_value_fraction",
+    "call_limit_s",
+    "lesr_transforms",
+    "make_env",
+    "nonfinite_counts",
+    "policy_key",
+]
 
 MODES = ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline")
 
@@ -62,12 +70,44 @@ def _check_mode(mode: str) -> None:
         raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
 
 
+# The per-call limit derived from the checker's timing: a call this many times slower
+# than the slowest checked call is a hang, not a slow state; never under MIN_CALL_LIMIT_S.
+CALL_LIMIT_FACTOR = 1000.0
+MIN_CALL_LIMIT_S = 1.0
+
+
+def call_limit_s(code: CheckedCode | None, limit_s: float | None = None) -> float | None:
+    """The per-call time limit of ``code``'s functions during training.
+
+    ``limit_s=None`` derives it from the checker's timing: ``max(MIN_CALL_LIMIT_S,
+    CALL_LIMIT_FACTOR x`` the slowest checked call of either function``)``; a number is
+    used as it is, ``inf`` (or 0) means no limit.
+
+    Examples:
+        >>> from lesr_torchrl.codegen.types import CheckedCode
+        >>> c = CheckedCode("", "t", 2, 3, 1, False, revise_state_us=50.0, intrinsic_reward_us=9.0)
+        >>> call_limit_s(c), call_limit_s(c, 0.5), call_limit_s(c, float("inf"))
+        (1.0, 0.5, None)
+    """
+    if limit_s is not None:
+        limit_s = float(limit_s)
+        return None if limit_s <= 0 or limit_s == float("inf") else limit_s
+    if code is None:
+        return None
+    worst_us = max(
+        float(getattr(code, "revise_state_max_us", 0.0) or code.revise_state_us or 0.0),
+        float(getattr(code, "intrinsic_reward_max_us", 0.0) or code.intrinsic_reward_us or 0.0),
+    )
+    return max(MIN_CALL_LIMIT_S, CALL_LIMIT_FACTOR * worst_us * 1e-6)
+
+
 def lesr_transforms(
     task: Task,
     code: CheckedCode | None,
     *,
     mode: str = "lesr",
     intrinsic_weight: float | None = None,
+    call_limit: float | None = None,
 ) -> Compose:
     """The chain that turns a task's raw env into the LESR env.
 
@@ -85,6 +125,10 @@ def lesr_transforms(
         code: the validated pair; ``None`` only for ``mode="baseline"`` (ignored there).
         mode: one of :data:`MODES` (see the module docstring).
         intrinsic_weight: ``w``; defaults to ``task.intrinsic_weight``.
+        call_limit: per-call time limit of the functions in seconds (see
+            :func:`call_limit_s`: ``None`` derives it from the checker's timing, ``inf``
+            means none). The intrinsic reward is bounded as the checker bounds it:
+            ``|r_i| <= REWARD_BOUND`` (100), clamped and counted beyond.
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task, make_gym_env
@@ -117,8 +161,10 @@ def lesr_transforms(
             f"task {task.id} has {d}; validate it on this task with check_code"
         )
     from lesr_torchrl.codegen import load_pair
+    from lesr_torchrl.codegen.check import REWARD_BOUND
 
     revise_state, intrinsic_reward = load_pair(code.code, batched=code.batched)
+    limit = call_limit_s(code, call_limit)
     extrinsic_weight, weight = {
         "no_intrinsic": (1.0, 0.0),
         "intrinsic_only": (0.0, 1.0),
@@ -127,13 +173,19 @@ def lesr_transforms(
         LesrTransform(
             source,
             StateRepresentation(
-                revise_state, source_dim=d, n_features=code.n_features, batched=code.batched
+                revise_state,
+                source_dim=d,
+                n_features=code.n_features,
+                batched=code.batched,
+                call_limit_s=limit,
             ),
             IntrinsicReward(
                 intrinsic_reward,
                 intrinsic_weight=weight,
                 extrinsic_weight=extrinsic_weight,
                 batched=code.batched,
+                reward_bound=REWARD_BOUND,
+                call_limit_s=limit,
             ),
         )
     )
@@ -179,6 +231,7 @@ def make_env(
     num_envs: int = 1,
     parallel: bool = False,
     device: str = "cpu",
+    call_limit: float | None = None,
 ) -> TransformedEnv:
     """A TorchRL env of the task with the LESR chain.
 
@@ -203,6 +256,7 @@ def make_env(
         num_envs: number of sub-envs.
         parallel: ``ParallelEnv`` instead of ``SerialEnv`` when ``num_envs > 1``.
         device: the torch device of the env's tensors.
+        call_limit: per-call time limit of the functions (see :func:`lesr_transforms`).
 
     Examples:
         >>> env = make_env("Swimmer-v5", mode="baseline", seed=0)
@@ -217,7 +271,9 @@ def make_env(
     _check_mode(mode)
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-    chain = lesr_transforms(task, code, mode=mode, intrinsic_weight=intrinsic_weight)
+    chain = lesr_transforms(
+        task, code, mode=mode, intrinsic_weight=intrinsic_weight, call_limit=call_limit
+    )
     if num_envs == 1:
         base = _make_base(task, device)
     else:
@@ -227,6 +283,46 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def bad_value_fraction(env: EnvBase | Transform) -> dict[str, float]:
+    """The share of states on which each candidate function's output needed a
+    replacement (non-finite, or a reward beyond the bound), over the env's chains.
+
+    Examples:
+        >>> bad_value_fraction(make_env("Swimmer-v5", mode="baseline"))
+        {}
+    """
+    states: dict[str, int] = {}
+    bad: dict[str, int] = {}
+    for caller in _callers(env):
+        states[caller.name] = states.get(caller.name, 0) + caller.states
+        bad[caller.name] = bad.get(caller.name, 0) + caller.bad_states
+    return {name: bad[name] / n if n else 0.0 for name, n in states.items()}
+
+
+def _callers(obj: Any) -> list[Any]:
+    """The candidates' :class:`FunctionCaller` objects in an env or chain."""
+    found: list[Any] = []
+
+    def walk(o: Any) -> None:
+        if isinstance(o, Compose):
+            for t in o:
+                walk(t)
+        elif isinstance(o, LesrTransform):
+            found.extend(c for c in (o._rs, o._ir) if c is not None)
+        elif isinstance(o, StateRepresentation | IntrinsicReward):
+            if o._caller is not None:
+                found.append(o._caller)
+        elif isinstance(o, TransformedEnv):
+            walk(o.transform)
+            walk(o.base_env)
+        elif isinstance(o, SerialEnv):
+            for e in getattr(o, "_envs", ()):
+                walk(e)
+
+    walk(obj)
+    return found
 
 
 def nonfinite_counts(env: EnvBase | Transform) -> dict[str, int]:

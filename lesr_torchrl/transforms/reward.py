@@ -55,6 +55,10 @@ class IntrinsicReward(Transform):
         intrinsic_key: where ``r_i`` is written.
         episode_keys: where the episode sums of ``r`` and ``r_i`` are kept (``None``:
             no sums).
+        reward_bound: ``|r_i|`` beyond it is clamped to it and counted (the checker's
+            ``REWARD_BOUND``, 100, when built by :func:`lesr_transforms`); ``None``:
+            float32's range only.
+        call_limit_s: per-call time limit of the function (``None``: none).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -82,6 +86,8 @@ class IntrinsicReward(Transform):
             "episode_extrinsic_reward",
             "episode_intrinsic_reward",
         ),
+        reward_bound: float | None = None,
+        call_limit_s: float | None = None,
     ):
         in_keys = [in_key] if intrinsic_reward is not None else []
         self.episode_keys = tuple(episode_keys) if episode_keys else ()
@@ -98,7 +104,14 @@ class IntrinsicReward(Transform):
         self._caller = (
             None
             if intrinsic_reward is None
-            else FunctionCaller(intrinsic_reward, "intrinsic_reward", batched=batched, out_dim=None)
+            else FunctionCaller(
+                intrinsic_reward,
+                "intrinsic_reward",
+                batched=batched,
+                out_dim=None,
+                bound=reward_bound,
+                call_limit_s=call_limit_s,
+            )
         )
 
     def intrinsic(self, joint_state: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -198,7 +211,12 @@ class IntrinsicReward(Transform):
         return input_spec
 
     def nonfinite_counts(self) -> dict[str, int]:
-        """Non-finite intrinsic rewards replaced by 0 (``{"intrinsic_reward": k}`` if k > 0)."""
-        if self._caller is None or not self._caller.counts[0]:
+        """Non-finite intrinsic rewards replaced by 0 (``"intrinsic_reward"``) and rewards
+        beyond ``reward_bound`` clamped to it (``"intrinsic_reward_clamped"``), nonzero only."""
+        if self._caller is None:
             return {}
-        return {"intrinsic_reward": int(self._caller.counts[0])}
+        counts = {
+            "intrinsic_reward": int(self._caller.counts[0]),
+            "intrinsic_reward_clamped": int(self._caller.clamped[0]),
+        }
+        return {k: v for k, v in counts.items() if v}

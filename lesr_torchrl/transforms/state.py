@@ -152,6 +152,7 @@ class StateRepresentation(Transform):
         in_key: the source-state key.
         out_key: where the features are written.
         joint_key: where the joint state is written (``None``: not written).
+        call_limit_s: per-call time limit of the function (``None``: none).
 
     Examples:
         >>> import numpy as np
@@ -174,6 +175,7 @@ class StateRepresentation(Transform):
         in_key: str = "source_state",
         out_key: str = "lesr_features",
         joint_key: str | None = "joint_state",
+        call_limit_s: float | None = None,
     ):
         out_keys = ([] if revise_state is None else [out_key]) + ([joint_key] if joint_key else [])
         super().__init__(in_keys=[in_key], out_keys=out_keys)
@@ -189,6 +191,7 @@ class StateRepresentation(Transform):
                 "revise_state",
                 batched=batched,
                 out_dim=self.source_dim + self.n_features,
+                call_limit_s=call_limit_s,
             )
         )
 
