@@ -48,6 +48,9 @@ _log = logging.getLogger(__name__)
 
 ProgressFn = Callable[[int, dict[str, Any]], None]
 
+# Seconds a local worker may take to start before its heartbeat clock runs.
+_STARTUP_S = 60.0
+
 # Seconds between two progress messages from one worker: enough for a live view,
 # few enough that the pipe never fills.
 _PROGRESS_INTERVAL_S = 0.5
@@ -129,6 +132,7 @@ def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> N
     _set_torch_threads(torch_threads)
     _quiet_worker_logs()
     if with_progress:
+        conn.send(("progress", {"event": "running", "pid": os.getpid()}))  # first heartbeat
         last = [0.0]
 
         def progress(info: dict[str, Any]) -> None:
@@ -349,7 +353,12 @@ class LocalExecutor:
                 f"the candidate ran past its wall-clock limit of {r.timeout_s:g} s and "
                 "was stopped; raise --candidate-timeout or lower the step budget",
             )
-        if self.heartbeat_s is not None and now - r.heard > self.heartbeat_s:
+        # Until its first message a worker may still be starting (the fork server's
+        # first start imports torch): it gets _STARTUP_S more.
+        silent_limit = self.heartbeat_s
+        if silent_limit is not None and r.heard == r.started:
+            silent_limit += _STARTUP_S
+        if silent_limit is not None and now - r.heard > silent_limit:
             return self._stop(
                 r,
                 "hung",
