@@ -28,6 +28,9 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+# Unfinished trajectories kept at most (live ones: one per sub-env of every worker).
+_MAX_PENDING = 4096
+
 # Added to every gap |x_(k+1) - x_k| (design contract): tied values of a dimension with
 # different rewards give |dr| / eps instead of a division by zero. 1e-6 is far below the
 # spread of any MuJoCo / robotics state dimension over a trajectory.
@@ -252,11 +255,14 @@ def _nearest(xs: torch.Tensor, k: int, chunk: int, method: str) -> torch.Tensor:
 class LipschitzMonitor:
     """Per-dimension Lipschitz constants of the reward w.r.t. the joint state, on a collector.
 
-    Attached with :meth:`attach` through the collector's own ``post_collect_hook``; each
-    collected batch is split into trajectories by episode boundaries (``done`` or
-    ``truncated`` under ``"next"``, and changes of ``("collector", "traj_ids")`` when
-    present). A trajectory cut by the end of a batch is kept per sub-env and completed
-    by the next batch; only complete trajectories count. Batches of a collector with
+    Attached with :meth:`attach` to torchrl's ``Collector``, ``MultiSyncCollector`` or
+    ``MultiAsyncCollector``, or fed by hand with :meth:`update`; each collected batch is
+    split into trajectories by episode boundaries (``done`` or ``truncated`` under
+    ``"next"``, and changes of ``("collector", "traj_ids")`` when present). A
+    trajectory cut by the end of a batch is kept and completed by the next batch that
+    continues it: found by its trajectory id (unique across a multi-process
+    collector's workers, so batches of several workers may arrive in any order), or by
+    its sub-env row when the batch has no ids; only complete trajectories count. Batches of a collector with
     ``split_trajs=True`` (padded, ``("collector", "mask")``) are read row by row; there
     a trajectory counts only when it ends inside the batch. Each one gives
     ``C_T = trajectory_lipschitz(s_c, r)`` and the running value is soft-updated,
@@ -324,19 +330,66 @@ class LipschitzMonitor:
         self.values: torch.Tensor | None = None
         self.n_trajectories = 0
         self.source_dim = 0
-        self._pending: dict[int, dict[str, torch.Tensor]] = {}
+        # Unfinished trajectories: ("traj", id) or ("row", sub-env row) -> their rows.
+        self._pending: dict[tuple[str, int], dict[str, torch.Tensor]] = {}
         self._key_sizes: dict[str, int] = {}
 
     def attach(self, collector: Any) -> LipschitzMonitor:
-        """Registers :meth:`update` as the collector's ``post_collect_hook``.
+        """Reads every batch the collector yields, in this process.
 
-        An existing hook keeps running, before this one.
+        A ``torchrl.collectors.Collector`` gets :meth:`update` as its
+        ``post_collect_hook`` (an existing hook keeps running, before this one). A
+        ``MultiSyncCollector`` or ``MultiAsyncCollector`` runs its hook in each worker
+        process, where this monitor's values would never come back, so there the
+        collector's iteration is wrapped instead: each batch is read in this process as
+        it is yielded.
 
         Args:
-            collector: a ``torchrl.collectors.Collector`` (any collector with
-                ``post_collect_hook``).
+            collector: a ``Collector``, ``MultiSyncCollector`` or ``MultiAsyncCollector``
+                (an ``AsyncCollector`` is a one-worker ``MultiAsyncCollector``).
+
+        Raises:
+            TypeError: another kind of collector; call :meth:`update` on each batch.
+            ValueError: the collector writes into a replay buffer and yields no batch.
+
+        Examples:
+            >>> from torchrl.collectors import Collector
+            >>> from lesr_torchrl.transforms import make_env
+            >>> env = make_env("Swimmer-v5", mode="baseline", seed=0)
+            >>> collector = Collector(env, None, frames_per_batch=500, total_frames=2000)
+            >>> monitor = LipschitzMonitor().attach(collector)
+            >>> for batch in collector:
+            ...     pass
+            >>> monitor.summary()["n_trajectories"]  # Swimmer's episodes: 1000 steps
+            2
         """
-        previous = getattr(collector, "post_collect_hook", None)
+        from torchrl.collectors import Collector, MultiCollector
+
+        if isinstance(collector, MultiCollector):
+            if getattr(collector, "replay_buffer", None) is not None:
+                raise ValueError(
+                    "LipschitzMonitor.attach: this collector writes into its replay "
+                    "buffer and yields no batch to read; collect without replay_buffer= "
+                    "or call monitor.update(batch) on the batches you have"
+                )
+            iterator = collector.iterator
+
+            def read_then_yield():
+                for batch in iterator():
+                    if batch is not None:
+                        self.update(batch)
+                    yield batch
+
+            # BaseCollector.__iter__ calls self.iterator(): the instance attribute wins.
+            collector.iterator = read_then_yield
+            return self
+        if not isinstance(collector, Collector):
+            raise TypeError(
+                f"LipschitzMonitor.attach works with torchrl's Collector, "
+                f"MultiSyncCollector and MultiAsyncCollector, not "
+                f"{type(collector).__name__}; call monitor.update(batch) on each batch"
+            )
+        previous = collector.post_collect_hook
         if previous is None:
             collector.post_collect_hook = self.update
         else:
@@ -404,15 +457,13 @@ class LipschitzMonitor:
         )
 
     def _consume(self, env, states, rewards, ends, traj) -> int:
-        pending = self._pending.pop(env, None)
+        first = int(traj[0])
+        pending = self._pending.pop(("traj", first) if first >= 0 else ("row", env), None)
         if pending is not None:
-            if pending["traj"][-1] >= 0 and traj[0] != pending["traj"][-1]:
-                pending = None  # the collector started a new trajectory: the old one is cut
-            else:
-                states = torch.cat((pending["states"], states))
-                rewards = torch.cat((pending["rewards"], rewards))
-                ends = torch.cat((pending["ends"], ends))
-                traj = torch.cat((pending["traj"], traj))
+            states = torch.cat((pending["states"], states))
+            rewards = torch.cat((pending["rewards"], rewards))
+            ends = torch.cat((pending["ends"], ends))
+            traj = torch.cat((pending["traj"], traj))
         # A trajectory ends at a done step, or where the trajectory id changes.
         cut = ends.clone()
         cut[:-1] |= (traj[1:] != traj[:-1]) & (traj[:-1] >= 0)
@@ -425,12 +476,17 @@ class LipschitzMonitor:
                 added += 1
             start = stop + 1
         if start < states.shape[0]:
-            self._pending[env] = {
+            last = int(traj[-1])
+            self._pending[("traj", last) if last >= 0 else ("row", env)] = {
                 "states": states[start:],
                 "rewards": rewards[start:],
                 "ends": ends[start:],
                 "traj": traj[start:],
             }
+            # A trajectory the collector cut (a reset without done) never continues;
+            # drop the oldest beyond a bound far above the live ones (one per sub-env).
+            while len(self._pending) > _MAX_PENDING:
+                del self._pending[next(iter(self._pending))]
         return added
 
     def _add(self, states: torch.Tensor, rewards: torch.Tensor) -> None:
