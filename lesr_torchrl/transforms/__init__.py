@@ -5,7 +5,8 @@ Keys written (all float32): ``"source_state"`` (d), ``"lesr_features"`` (n),
 (training reward), ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"`` and,
 for robotics tasks, ``"success"``.
 
-:func:`make_env` runs the chain as one :class:`LesrTransform` pass (the work of
+:func:`make_base_env` is a task's own env (its reward, its observation); :func:`make_env`
+runs the chain as one :class:`LesrTransform` pass (the work of
 :class:`SourceState`, :class:`StateRepresentation` and :class:`IntrinsicReward`, which
 stay available to compose alone) in a :class:`LesrEnv`.
 """
@@ -17,6 +18,7 @@ from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.factory import (
     MODES,
     lesr_transforms,
+    make_base_env,
     make_env,
     nonfinite_counts,
     policy_key,
@@ -34,6 +36,7 @@ __all__ = [
     "SourceState",
     "StateRepresentation",
     "lesr_transforms",
+    "make_base_env",
     "make_env",
     "nonfinite_counts",
     "policy_key",

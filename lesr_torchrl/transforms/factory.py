@@ -36,7 +36,14 @@ from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
-__all__ = ["MODES", "lesr_transforms", "make_env", "nonfinite_counts", "policy_key"]
+__all__ = [
+    "MODES",
+    "lesr_transforms",
+    "make_base_env",
+    "make_env",
+    "nonfinite_counts",
+    "policy_key",
+]
 
 MODES = ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline")
 
@@ -80,6 +87,13 @@ def lesr_transforms(
     (more transforms can be appended to it). The functions are loaded here from
     ``code.code`` with :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
 
+    Append it to the task's own env, :func:`make_base_env`. When the chain is put on
+    an env (``TransformedEnv(env, chain)``, ``env.append_transform(chain)``) it checks
+    that env and refuses, in one line, an observation of another size than the task
+    describes, a dict observation without the task's parts, and, for a task with its
+    own reward (Walker2d-Jump), a base env that does not compute it: a plain
+    ``GymEnv(task.env_id)`` would train on the wrong reward without a word.
+
     Args:
         task: the task (its ``obs_parts`` say how to flatten the observation).
         code: the validated pair; ``None`` only for ``mode="baseline"`` (ignored there).
@@ -87,24 +101,30 @@ def lesr_transforms(
         intrinsic_weight: ``w``; defaults to ``task.intrinsic_weight``.
 
     Examples:
-        >>> from lesr_torchrl.tasks import get_task, make_gym_env
-        >>> from torchrl.envs import GymWrapper, TransformedEnv
+        >>> from lesr_torchrl.tasks import get_task
+        >>> from torchrl.envs import GymEnv, TransformedEnv
         >>> task = get_task("Swimmer-v5")
-        >>> env = TransformedEnv(GymWrapper(make_gym_env(task)), lesr_transforms(task, None, mode="baseline"))
+        >>> env = TransformedEnv(make_base_env(task), lesr_transforms(task, None, mode="baseline"))
         >>> env.reset()["joint_state"].shape
         torch.Size([8])
+        >>> jump = get_task("Walker2d-Jump")
+        >>> TransformedEnv(GymEnv("Walker2d-v5"), lesr_transforms(jump, None, mode="baseline"))
+        Traceback (most recent call last):
+        ...
+        ValueError: task Walker2d-Jump trains on its own reward (lesr_torchrl.tasks.custom_rewards:walker_jump_reward) but GymEnv does not compute it; build the env with lesr_torchrl.make_base_env(task)
     """
     _check_mode(mode)
     w = task.intrinsic_weight if intrinsic_weight is None else float(intrinsic_weight)
     d = task.source_dim
     source = SourceState(task.obs_parts)
     if mode == "baseline":
-        return LesrCompose(
+        return _TaskChain(
+            task,
             LesrTransform(
                 source,
                 StateRepresentation(None, source_dim=d, n_features=0),
                 IntrinsicReward(None, intrinsic_weight=0.0),
-            )
+            ),
         )
     if code is None:
         raise ValueError(
@@ -123,7 +143,8 @@ def lesr_transforms(
         "no_intrinsic": (1.0, 0.0),
         "intrinsic_only": (0.0, 1.0),
     }.get(mode, (1.0, w))
-    return LesrCompose(
+    return _TaskChain(
+        task,
         LesrTransform(
             source,
             StateRepresentation(
@@ -135,8 +156,87 @@ def lesr_transforms(
                 extrinsic_weight=extrinsic_weight,
                 batched=code.batched,
             ),
-        )
+        ),
     )
+
+
+class _TaskChain(LesrCompose):
+    """The task's chain: a :class:`LesrCompose` that checks the env it is put on.
+
+    The check runs once, when the chain gets its container (``set_container``: on
+    ``TransformedEnv(env, chain)``, on ``append_transform`` and when an outer
+    ``Compose`` holding it is put on an env); it costs nothing per step.
+    """
+
+    def __init__(self, task: Task, *transforms: Transform):
+        super().__init__(*transforms)
+        self.__dict__["_lesr_task"] = task
+
+    def set_container(self, container: Transform | EnvBase) -> None:
+        super().set_container(container)
+        parent = self.parent
+        if parent is not None:
+            _check_base_env(self.__dict__["_lesr_task"], parent)
+
+
+_FIX = "build the env with lesr_torchrl.make_base_env(task)"
+
+
+def _check_base_env(task: Task, env: EnvBase) -> None:
+    """Raises ``ValueError`` (one line) when ``env`` is not the task's base env."""
+    spec = env.full_observation_spec
+    parts = task.obs_parts or (("observation", None),)
+    size = 0
+    for key, idx in parts:
+        if key not in spec.keys():
+            have = ", ".join(repr(k) for k in spec.keys())
+            raise ValueError(
+                f"task {task.id}: the observation has no {key!r} (it has {have}); {_FIX}"
+            )
+        size += len(idx) if idx is not None else spec[key].shape[-1]
+    if size != task.source_dim:
+        raise ValueError(
+            f"task {task.id}: observation has {size} dims but the task describes "
+            f"{task.source_dim}; {_FIX}"
+        )
+    if task.reward and not _computes_task_reward(task, env):
+        base = env
+        while isinstance(base, TransformedEnv):
+            base = base.base_env
+        raise ValueError(
+            f"task {task.id} trains on its own reward ({task.reward}) but "
+            f"{type(base).__name__} does not compute it; {_FIX}"
+        )
+
+
+def _computes_task_reward(task: Task, env: EnvBase) -> bool:
+    """Whether the env under the transforms is known to return ``task.reward``."""
+    while isinstance(env, TransformedEnv):
+        env = env.base_env
+    if isinstance(env, SerialEnv | ParallelEnv):
+        makers = env.create_env_fn
+        makers = makers if isinstance(makers, list | tuple) else [makers]
+        return all(_makes_task_env(task, fn) for fn in makers)
+    gym_env = getattr(env, "_env", None)
+    if gym_env is None:
+        return False
+    from lesr_torchrl.tasks.wrappers import ReplaceReward, resolve_reward
+
+    wanted = resolve_reward(task.reward)
+    while gym_env is not None:
+        if isinstance(gym_env, ReplaceReward) and gym_env._fn is wanted:
+            return True
+        gym_env = getattr(gym_env, "env", None)
+    return False
+
+
+def _makes_task_env(task: Task, fn: Any) -> bool:
+    # The sub-envs are built in their workers: only a maker of ours is known to apply
+    # the task's reward there.
+    if not isinstance(fn, functools.partial) or fn.func not in (_make_base, make_base_env):
+        return False
+    args = (*fn.args, fn.keywords.get("task"))
+    return any(isinstance(a, Task) and a.reward == task.reward for a in args)
 
 
 class _SuccessReader(BaseInfoDictReader):
@@ -169,6 +269,44 @@ def _make_base(task: Task, device: str) -> EnvBase:
     return base
 
 
+def make_base_env(task: Task | str, *, seed: int | None = None, device: str = "cpu") -> EnvBase:
+    """The task's own TorchRL env, before any LESR transform: append the chain to it.
+
+    ``GymWrapper(make_gym_env(task))``: the gymnasium env with the task's kwargs
+    (Ant-v5 without contact forces: 27 dims), its time limit, its own reward (custom
+    tasks such as Walker2d-Jump, your registered ones too) and its success rule
+    (robotics tasks also write ``"success"``, float32 ``[1]``). A dict observation
+    (Gym-Robotics) stays as one key per part (``"observation"``, ``"desired_goal"``,
+    ...), which the chain's source state flattens in the task's order. The plain
+    ``GymEnv(task.env_id)`` is not this env, and :func:`lesr_transforms` refuses it
+    where it differs.
+
+    Args:
+        task: a task or its registry id.
+        seed: seeds the env with ``env.set_seed(seed)``.
+        device: the torch device of the env's tensors.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> from lesr_torchrl.tasks import get_task
+        >>> task = get_task("Ant-v5")
+        >>> base = make_base_env(task, seed=0)
+        >>> base.observation_spec["observation"].shape
+        torch.Size([27])
+        >>> env = TransformedEnv(base, lesr_transforms(task, None, mode="baseline"))
+        >>> check_env_specs(env)
+    """
+    if isinstance(task, str):
+        from lesr_torchrl.tasks import get_task
+
+        task = get_task(task)
+    base = _make_base(task, device)
+    if seed is not None:
+        base.set_seed(seed)
+    return base
+
+
 def make_env(
     task: Task | str,
     code: CheckedCode | None = None,
@@ -182,7 +320,7 @@ def make_env(
 ) -> TransformedEnv:
     """A TorchRL env of the task with the LESR chain.
 
-    One env is ``LesrEnv(GymWrapper(make_gym_env(task)), lesr_transforms(...))``
+    One env is ``LesrEnv(make_base_env(task), lesr_transforms(...))``
     (:class:`~lesr_torchrl.transforms.LesrEnv`: a ``TransformedEnv`` with a leaner step,
     same results).
     With ``num_envs > 1`` the raw envs run in a ``SerialEnv``, or a ``ParallelEnv``
