@@ -119,10 +119,22 @@ class FakeAnthropic:
         host, port = self._server.server_address[:2]
         return f"http://{host}:{port}"
 
+    #: The path of the API's one endpoint (a subclass fakes another API).
+    endpoint = "/v1/messages"
+
     def message_requests(self) -> list[RecordedRequest]:
-        """The recorded ``/v1/messages`` requests, in arrival order."""
+        """The recorded requests to :attr:`endpoint`, in arrival order."""
         with self._lock:
-            return [r for r in self.requests if r.path.startswith("/v1/messages")]
+            return [r for r in self.requests if r.path.startswith(self.endpoint)]
+
+    def ok_body(self, reply: Reply, body: dict[str, Any], n: int) -> dict[str, Any]:
+        """The JSON body of a 200 answer (the ``n``-th request)."""
+        return _message_body(reply, body, n)
+
+    def error_body(self, reply: Reply) -> dict[str, Any]:
+        """The JSON body of an error answer."""
+        etype = _ERROR_TYPES.get(reply.status, "api_error")
+        return {"type": "error", "error": {"type": etype, "message": reply.message or etype}}
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> FakeAnthropic:
@@ -211,13 +223,9 @@ def _make_handler(fake: FakeAnthropic) -> type[BaseHTTPRequestHandler]:
                     self.connection.close()
                     return
                 if reply.status == 200:
-                    payload = _message_body(reply, body, n)
+                    payload = fake.ok_body(reply, body, n)
                 else:
-                    etype = _ERROR_TYPES.get(reply.status, "api_error")
-                    payload = {
-                        "type": "error",
-                        "error": {"type": etype, "message": reply.message or etype},
-                    }
+                    payload = fake.error_body(reply)
                 data = json.dumps(payload).encode()
                 self.send_response(reply.status)
                 self.send_header("content-type", "application/json")

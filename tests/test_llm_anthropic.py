@@ -293,11 +293,9 @@ def test_option_list_matches_the_backends():
     assert set(_OPTIONS) - {"resume"} == union
 
 
-def test_openai_without_sdk_says_how_to_install():
-    try:
-        import openai  # noqa: F401
-    except ModuleNotFoundError:
-        with pytest.raises(PermanentLLMError, match="pip install openai"):
-            make_llm("openai", model="m")
-    else:
-        pytest.skip("the openai SDK is installed here")
+def test_openai_without_sdk_says_how_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "openai", None)  # as if it were not installed
+    with pytest.raises(PermanentLLMError, match="pip install openai"):
+        make_llm("openai", model="m")

@@ -6,7 +6,8 @@
 - ``"offline"``: the deterministic proposer that needs no network and says so in
   every answer (:class:`OfflineProposer`);
 - ``"replay:PATH"``: the answers of a recorded transcript (:class:`ReplayLLM`);
-- ``"openai"``: an OpenAI-compatible server, if the ``openai`` SDK is installed.
+- ``"openai"``: an OpenAI-compatible server (vLLM, Ollama, llama.cpp) through the
+  ``openai`` SDK, the ``openai`` extra (:class:`~lesr_torchrl.llm.openai_llm.OpenAILLM`).
 
 Every backend appends each answered request to the transcript
 (``llm_transcript.jsonl``); ``resume=True`` answers what the transcript already
