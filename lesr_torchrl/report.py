@@ -23,13 +23,18 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["collect_run", "final_table", "write_report"]
+__all__ = ["collect_run", "final_table", "rpi_is_fragile", "write_report"]
 
 _PLOTS = ("learning_curves.png", "lipschitz_best.png", "best_per_iteration.png")
 
 
 def _read(path: Path) -> Any:
     return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None
+
+
+def _seeds(n: int) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"
 
 
 def _num(x: Any, digits: int = 4) -> str:
@@ -177,12 +182,44 @@ def _lipschitz_extremes(cand: dict[str, Any]) -> tuple[str, str]:
     return label(max(finite)[1]), label(min(finite)[1])
 
 
+# An RPI is a ratio to |baseline|: below this baseline, or beyond this improvement, a
+# small difference of returns reads as a large percentage (+955% on a baseline of -0.97).
+RPI_SMALL_BASELINE = 1.0
+RPI_LARGE_PERCENT = 300.0
+
+
+def rpi_is_fragile(final: dict[str, Any]) -> bool:
+    """Whether a run's RPI is dominated by a baseline close to zero.
+
+    True for a return metric when ``|baseline| < 1`` or ``|RPI| > 300%``: the ratio
+    then says more about the small denominator than about the difference, which the
+    table marks (``†``) and ``report.md`` explains.
+
+    Examples:
+        >>> rpi_is_fragile({"metric": "return", "improvement": 955.0,
+        ...                 "baseline": {"mean": -0.97}})
+        True
+        >>> rpi_is_fragile({"metric": "return", "improvement": 50.0,
+        ...                 "baseline": {"mean": 40.0}})
+        False
+    """
+    if final.get("metric") == "success" or final.get("improvement_name") == "PI":
+        return False
+    imp = final.get("improvement")
+    base = (final.get("baseline") or {}).get("mean")
+    if imp is None or base is None or not math.isfinite(float(imp)):
+        return False
+    return abs(float(base)) < RPI_SMALL_BASELINE or abs(float(imp)) > RPI_LARGE_PERCENT
+
+
 def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> str:
     """The final table in the paper's form (Table 1): baseline, ours, improvement.
 
     Args:
         final: ``final/summary.json`` of a run.
         method_name: the column title of the searched pair.
+
+    An RPI that :func:`rpi_is_fragile` flags is marked ``†``.
 
     Examples:
         >>> final = {"task": "Swimmer-v5", "metric": "return", "improvement_name": "RPI",
@@ -207,7 +244,7 @@ def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> st
     elif name == "PI":
         imp_text = f"{imp:+.1f} pp"
     else:
-        imp_text = f"{imp:+.1f}%"
+        imp_text = f"{imp:+.1f}%" + (" †" if rpi_is_fragile(final) else "")
     rows = [
         f"| Environment | {base_name} | {method_name} | {name} |",
         "|---|---|---|---|",
@@ -312,6 +349,17 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
                 else "mean episode return; RPI = (ours - baseline) / |baseline| × 100."
             ),
             "",
+        ]
+        if rpi_is_fragile(final):
+            base = final["baseline"]["mean"]
+            diff = final["best"]["mean"] - base if final.get("best") else float("nan")
+            lines += [
+                f"† The baseline's mean return ({_num(base)}) is close to zero next to the "
+                f"difference of the means ({_num(diff)}), so the RPI mostly measures the "
+                "small denominator: compare the returns themselves.",
+                "",
+            ]
+        lines += [
             "| arm | per-seed scores | statuses |",
             "|---|---|---|",
         ]
@@ -357,7 +405,9 @@ def _plots(run_dir: Path, info: dict[str, Any]) -> list[str]:
         for arm, color in (("baseline", "tab:gray"), ("best", "tab:blue")):
             if curves[arm]:
                 steps, mean, std = _mean_std_curve(curves[arm])
-                ax.plot(steps, mean, color=color, label=f"{labels[arm]} ({len(curves[arm])} seeds)")
+                ax.plot(
+                    steps, mean, color=color, label=f"{labels[arm]} ({_seeds(len(curves[arm]))})"
+                )
                 ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.25)
         ax.set_xlabel("environment steps")
         ax.set_ylabel(

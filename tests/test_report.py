@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from lesr_torchrl.commands.report import run as report_command
-from lesr_torchrl.report import _mean_std_curve, collect_run, final_table, write_report
+from lesr_torchrl.report import (
+    _mean_std_curve,
+    _seeds,
+    collect_run,
+    final_table,
+    rpi_is_fragile,
+    write_report,
+)
 from lesr_torchrl.results import CandidateResult
 
 __all__: list[str] = []
@@ -136,6 +143,23 @@ def test_final_table_paper_form_rpi_and_pi():
     assert (
         final_table(pi).splitlines()[-1] == "| FetchPush | 0.10 ± 0.00 | 0.35 ± 0.05 | +25.0 pp |"
     )
+
+
+def test_rpi_on_a_baseline_near_zero_is_marked_and_explained(run_dir: Path):
+    final = json.loads((run_dir / "final" / "summary.json").read_text())
+    final["baseline"].update(mean=-0.97, scores=[-0.9, -1.04])
+    final["best"].update(mean=8.3, scores=[8.0, 8.6])
+    final["improvement"] = (8.3 + 0.97) / 0.97 * 100
+    (run_dir / "final" / "summary.json").write_text(json.dumps(final))
+    text = write_report(run_dir).read_text()
+    assert "| Swimmer-v5 | -0.97 ± 5.00 | 8.30 ± 5.00 | +955.7% † |" in text
+    assert "† The baseline's mean return (-0.97) is close to zero next to the difference" in text
+    assert rpi_is_fragile({"metric": "return", "improvement": 400.0, "baseline": {"mean": 50}})
+    assert not rpi_is_fragile({"metric": "success", "improvement": 900.0, "baseline": {"mean": 0}})
+
+
+def test_seed_counts_read_as_words():
+    assert _seeds(1) == "1 seed" and _seeds(2) == "2 seeds"
 
 
 def test_mean_std_curve_over_seeds():
