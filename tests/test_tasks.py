@@ -559,3 +559,15 @@ def test_bad_user_tasks_are_refused_with_a_reason(tmp_path):
     with pytest.raises(ValueError, match="unknown group"):
         register_task(Task.from_dict(pairs))
     assert "BadPair" not in [t.id for t in list_tasks()]
+
+
+def test_task_ids_match_without_case_and_unknown_ones_get_suggestions():
+    assert get_task("swimmer-v5").id == "Swimmer-v5"
+    assert get_task("ANTMAZE-OPEN").id == "AntMaze-Open"
+    with pytest.raises(KeyError) as err:
+        get_task("Swimer-v5")
+    assert "unknown task 'Swimer-v5'; did you mean 'Swimmer-v5'? known tasks:" in str(err.value)
+    with pytest.raises(KeyError, match="did you mean 'Hopper-v5'"):
+        get_task("hoper")
+    with pytest.raises(KeyError, match=r"unknown task 'xyz'; known tasks: HalfCheetah-v5"):
+        get_task("xyz")

@@ -126,23 +126,51 @@ def get_task(task_id: str | Task) -> Task:
         task_id: a registry id, e.g. ``"Swimmer-v5"`` or ``"FetchPush"`` (a
             :class:`Task` is returned as is, so functions can take either).
 
+    Case does not matter when it picks out one task (``"swimmer-v5"``).
+
     Raises:
-        KeyError: unknown id; the message lists the known ids.
+        KeyError: unknown id; the message suggests the closest ids and lists the known
+            ones.
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task
         >>> get_task("Hopper-v5").source_dim
         11
+        >>> get_task("antmaze-open").id
+        'AntMaze-Open'
+        >>> try:
+        ...     get_task("Swimer-v5")
+        ... except KeyError as err:
+        ...     print(err.args[0].split(" known")[0])
+        unknown task 'Swimer-v5'; did you mean 'Swimmer-v5'?
     """
     if isinstance(task_id, Task):
         return task_id
-    try:
-        return _REGISTRY[task_id]
-    except KeyError:
-        raise KeyError(
-            f"unknown task {task_id!r}; known tasks: {', '.join(_REGISTRY)} "
-            "(register your own with register_task or load_task_file)"
-        ) from None
+    task = _REGISTRY.get(task_id)
+    if task is not None:
+        return task
+    folded = [t for key, t in _REGISTRY.items() if key.casefold() == str(task_id).casefold()]
+    if len(folded) == 1:
+        return folded[0]
+    import difflib
+    import re
+
+    lower = {key.casefold(): key for key in _REGISTRY}
+    query = str(task_id).casefold()
+    # Ids the query starts (``antmaze``), then spellings close to it (``swimer-v5``).
+    close = [key for key in lower if key.startswith(query)]
+
+    def likeness(key: str) -> float:  # against the id with and without its version
+        bare = re.sub(r"-v\d+$", "", key)
+        return max(difflib.SequenceMatcher(None, query, k).ratio() for k in (key, bare))
+
+    ranked = sorted((k for k in lower if k not in close), key=likeness, reverse=True)
+    close = (close + [k for k in ranked if likeness(k) >= 0.75])[:3]
+    hint = f"did you mean {' or '.join(repr(lower[c]) for c in close)}? " if close else ""
+    raise KeyError(
+        f"unknown task {task_id!r}; {hint}known tasks: {', '.join(_REGISTRY)} "
+        "(register your own with register_task or load_task_file)"
+    )
 
 
 def list_tasks() -> list[Task]:
