@@ -30,26 +30,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import nn, optim
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule, ValueOperator
-from torchrl.objectives import SoftUpdate
-from torchrl.objectives.td3 import TD3Loss
 
-from lesr_torchrl.codegen import check_code
-from lesr_torchrl.monitor import LipschitzMonitor
-from lesr_torchrl.tasks import get_task
-from lesr_torchrl.transforms import make_env, policy_key
+# torch, torchrl and the LESR pieces are imported inside the functions that use them,
+# so that --help answers at once.
 
 __all__ = ["main", "parse_args", "train_td3"]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--task", default="Swimmer-v5", help="task id of the registry")
     p.add_argument(
         "--code", type=Path, default=None, help="file with revise_state/intrinsic_reward"
@@ -57,30 +49,30 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--mode", default="lesr", help="lesr, no_intrinsic, no_state, intrinsic_only, drop_source"
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of torch, numpy and the env")
     # Total env steps: the paper trains the final pair for 1e6 steps.
-    p.add_argument("--steps", type=int, default=1_000_000)
+    p.add_argument("--steps", type=int, default=1_000_000, help="total env steps")
     # Random actions before learning starts: TD3 reference, start_timesteps=25e3.
-    p.add_argument("--random-steps", type=int, default=25_000)
+    p.add_argument("--random-steps", type=int, default=25_000, help="random steps first")
     # Batch 256, Adam 3e-4, 256-256 ReLU networks: TD3 reference.
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
+    p.add_argument("--batch-size", type=int, default=256, help="replay batch size")
+    p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate")
+    p.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="hidden layer sizes")
     # Exploration noise 0.1, target policy noise 0.2 clipped at 0.5: TD3 reference.
-    p.add_argument("--expl-noise", type=float, default=0.1)
-    p.add_argument("--policy-noise", type=float, default=0.2)
-    p.add_argument("--noise-clip", type=float, default=0.5)
+    p.add_argument("--expl-noise", type=float, default=0.1, help="exploration noise std")
+    p.add_argument("--policy-noise", type=float, default=0.2, help="target policy noise std")
+    p.add_argument("--noise-clip", type=float, default=0.5, help="target noise clip")
     # Actor and target updates every 2 critic updates: TD3 reference, policy_freq=2.
-    p.add_argument("--policy-delay", type=int, default=2)
+    p.add_argument("--policy-delay", type=int, default=2, help="critic updates per actor update")
     # tau = 0.005 and gamma = 0.99: TD3 reference.
-    p.add_argument("--tau", type=float, default=0.005)
-    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--tau", type=float, default=0.005, help="target soft-update rate")
+    p.add_argument("--gamma", type=float, default=0.99, help="discount")
     # Collect this many steps, then run as many updates: keeps one update per step.
-    p.add_argument("--frames-per-batch", type=int, default=50)
-    p.add_argument("--buffer-size", type=int, default=1_000_000)
+    p.add_argument("--frames-per-batch", type=int, default=50, help="env steps per collected batch")
+    p.add_argument("--buffer-size", type=int, default=1_000_000, help="replay buffer size")
     # Evaluation every 5e3 steps over 10 episodes: TD3 reference, eval_freq=5e3.
-    p.add_argument("--eval-every", type=int, default=5_000)
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--eval-every", type=int, default=5_000, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--eval-max-steps", type=int, default=None, help="cap an eval episode")
     p.add_argument("--json", type=Path, default=None, help="write curve and constants here")
     # One thread: small networks gain nothing from more, and threads fight on a busy machine.
@@ -90,6 +82,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def make_td3_agent(env, in_key: str, hidden: list[int], expl_noise: float):
     """Actor (MLP + tanh to the action bounds), critic, and the exploration policy."""
+    import torch
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torch import nn
+    from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule, ValueOperator
+
     action_spec = env.action_spec_unbatched
     actor = TensorDictSequential(
         TensorDictModule(
@@ -118,6 +115,9 @@ def make_td3_agent(env, in_key: str, hidden: list[int], expl_noise: float):
 
 def evaluate(env, actor, episodes: int, max_steps: int) -> float:
     """Mean episode return of the extrinsic reward (the task's own score)."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
     returns = []
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         for _ in range(episodes):
@@ -133,6 +133,15 @@ def train_td3(args: argparse.Namespace):
     actor and critic and the evaluation env are returned for analyses that need
     them (value maps, rollouts of the final policy).
     """
+    import torch
+    from torch import optim
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.objectives import SoftUpdate
+    from torchrl.objectives.td3 import TD3Loss
+
+    from lesr_torchrl import LipschitzMonitor, check_code, get_task, make_env, policy_key
+
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)

@@ -1,6 +1,6 @@
 """How to unit-test your own pair of functions, and the LESR transforms alone.
 
-Run it with ``pytest examples/test_my_pair.py``. It checks a pair the way the
+Run it with ``pytest examples/test_my_pair.py`` or ``python examples/test_my_pair.py``. It checks a pair the way the
 search does (``check_code`` validates it on real states in a child process), then
 calls the functions directly, then steps a TorchRL env carrying the transforms and
 checks what lands in the tensordict: the joint state the networks read and the
@@ -9,6 +9,7 @@ extrinsic / intrinsic rewards kept apart.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -69,3 +70,8 @@ def test_the_ablation_modes_change_inputs_and_rewards(checked):
     assert no_state["source_state"].shape == (3, 8)
     no_ir = make_env(TASK, checked, mode="no_intrinsic", seed=0).rollout(3)["next"]
     torch.testing.assert_close(no_ir["reward"], no_ir["extrinsic_reward"])
+
+
+if __name__ == "__main__":
+    # Run as a script: the same tests, through pytest, with each one's name and verdict.
+    sys.exit(pytest.main([__file__, "-v", "-p", "no:cacheprovider"]))

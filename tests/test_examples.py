@@ -82,3 +82,22 @@ def test_the_users_pytest_example_passes():
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=380, env=_env(), cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert "4 passed" in proc.stdout
+
+
+def test_the_pair_example_runs_as_a_script_and_says_so():
+    cmd = [sys.executable, str(EXAMPLES / "test_my_pair.py")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=_env(), cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    assert "test_the_checker_accepts_the_pair PASSED" in proc.stdout and "4 passed" in proc.stdout
+
+
+def test_td3_script_help_is_fast_and_shows_defaults():
+    import time
+
+    t0 = time.perf_counter()
+    cmd = [sys.executable, str(EXAMPLES / "td3_lesr.py"), "--help"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=_env(), cwd=ROOT)
+    elapsed = time.perf_counter() - t0
+    assert proc.returncode == 0
+    assert "(default: 1000000)" in proc.stdout and "(default: Swimmer-v5)" in proc.stdout
+    assert elapsed < 2.0, f"--help took {elapsed:.2f} s"  # no torch import
