@@ -91,6 +91,7 @@ __all__ = [
     "as_vector",
     "compile_module",
     "exec_module",
+    "is_dunder_all",
     "load_pair",
 ]
 
@@ -323,12 +324,59 @@ class _Ndarray(metaclass=_NdarrayMeta):
         return cls  # ``np.ndarray[Any, np.dtype]`` in a type hint
 
 
+class _Concatenator:
+    """``np.r_`` / ``np.c_`` for generated code: numeric indices only.
+
+    A string index (``np.r_['0,2', a, b]``, ``np.r_['r', ...]``) makes numpy parse
+    it as a directive, and the matrix directives evaluate names in the *calling*
+    frame, which hands host objects back; numbers, slices and arrays are all that
+    feature code needs.
+    """
+
+    __slots__ = ("_real", "_label")
+
+    def __init__(self, real: Any, label: str):
+        object.__setattr__(self, "_real", real)
+        object.__setattr__(self, "_label", label)
+
+    def __getitem__(self, key: Any) -> Any:
+        parts = key if isinstance(key, tuple) else (key,)
+        if any(isinstance(p, (str, bytes)) for p in parts):
+            label = object.__getattribute__(self, "_label")
+            raise TypeError(
+                f"`{label}[...]` with a string directive is not available to generated "
+                f"code; use np.concatenate / np.stack (or {label}[a, b] with arrays only)"
+            )
+        return object.__getattribute__(self, "_real")[key]
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("a restricted object cannot be modified")
+
+    def __repr__(self) -> str:
+        return f"<restricted {object.__getattribute__(self, '_label')}>"
+
+
+def _pad(array: Any, pad_width: Any, mode: Any = "constant", **kwargs: Any) -> Any:
+    """``np.pad`` without ``mode="empty"`` (which leaves the padding uninitialised)."""
+    if isinstance(mode, str) and mode == "empty":
+        raise ValueError(
+            "np.pad(..., mode='empty') leaves the padding uninitialised (stale memory); "
+            "use mode='constant' (zeros) or mode='edge'"
+        )
+    return np.pad(array, pad_width, mode, **kwargs)
+
+
 # Names whose numpy object is swapped for a safer one with the same signature:
-# ``np.empty`` hands out uninitialised memory (stale heap contents of this process).
+# ``np.empty`` hands out uninitialised memory (stale heap contents of this process),
+# ``np.pad(mode="empty")`` too; string directives of ``np.r_``/``np.c_`` read the
+# caller's frame.
 _NUMPY_SUBSTITUTES: dict[str, Any] = {
     "ndarray": _Ndarray,
     "empty": np.zeros,
     "empty_like": np.zeros_like,
+    "pad": _pad,
+    "r_": _Concatenator(np.r_, "np.r_"),
+    "c_": _Concatenator(np.c_, "np.c_"),
 }
 
 
@@ -373,6 +421,64 @@ def allowed_names(module: str) -> frozenset[str]:
     }.get(module, frozenset())
 
 
+_READ_ONLY_WHY = (
+    "module-level lists, dicts, sets and arrays are read-only: the functions must keep "
+    "no state between calls (a module-level list grown on every call also leaks "
+    "memory); build a new local value instead, e.g. `h = list(_H)` or `w = _W.copy()`"
+)
+
+
+def _read_only(*args: Any, **kwargs: Any) -> Any:
+    raise TypeError(_READ_ONLY_WHY)
+
+
+def _frozen_type(base: type, mutators: str) -> type:
+    # Subclasses keep isinstance, iteration, indexing, ``+`` and ``copy()`` (which
+    # give plain, writable values); only the methods that modify in place refuse.
+    # Generated code cannot reach ``list.append(x, ...)`` (no attributes of types).
+    attrs: dict[str, Any] = {name: _read_only for name in mutators.split()}
+    attrs["__slots__"] = ()
+    return type(f"read_only_{base.__name__}", (base,), attrs)
+
+
+_FrozenList = _frozen_type(
+    list,
+    "append extend insert pop remove clear sort reverse __setitem__ __delitem__ __iadd__ __imul__",
+)
+_FrozenDict = _frozen_type(
+    dict, "__setitem__ __delitem__ update pop popitem setdefault clear __ior__"
+)
+_FrozenSet = _frozen_type(
+    set,
+    "add discard remove pop clear update intersection_update difference_update "
+    "symmetric_difference_update __ior__ __iand__ __isub__ __ixor__",
+)
+
+
+def _freeze(value: Any) -> Any:
+    """A read-only version of a module-level value (containers deeply).
+
+    Every route by which a function could change module state (an alias, an ``out``
+    argument, a method call, an augmented assignment) then fails at the write itself,
+    so no rule has to foresee the spelling.
+    """
+    kind = type(value)
+    if kind is list:
+        return _FrozenList(_freeze(v) for v in value)
+    if kind is tuple:
+        return tuple(_freeze(v) for v in value)
+    if kind is dict:
+        return _FrozenDict((k, _freeze(v)) for k, v in value.items())
+    if kind is set:
+        return _FrozenSet(value)  # elements of a set are hashable, hence immutable
+    if kind is np.ndarray:
+        if value.dtype == object:
+            for index, item in np.ndenumerate(value):
+                value[index] = _freeze(item)
+        value.flags.writeable = False
+    return value
+
+
 _EXACT_ATTRS: dict[type, frozenset[str]] = {
     int: _NUMBER_ATTRS,
     float: _NUMBER_ATTRS,
@@ -387,6 +493,9 @@ _EXACT_ATTRS: dict[type, frozenset[str]] = {
     np.finfo: _FINFO_ATTRS,
     np.iinfo: _FINFO_ATTRS,
     np.ufunc: _UFUNC_ATTRS,
+    _FrozenList: _LIST_ATTRS,
+    _FrozenDict: _DICT_ATTRS,
+    _FrozenSet: _SET_ATTRS,
 }
 
 
@@ -461,6 +570,8 @@ def _guarded_write(obj: Any) -> Any:
     # Item writes into local containers are ordinary numerics; anything else is not.
     if type(obj) in (list, dict, np.ndarray):
         return _ItemWriter(obj)
+    if type(obj) in (_FrozenList, _FrozenDict):
+        raise TypeError(_READ_ONLY_WHY)
     raise TypeError(f"generated code may not modify a {type(obj).__name__} object")
 
 
@@ -797,6 +908,9 @@ class _Policy(RestrictingNodeTransformer):
     """
 
     def visit_Module(self, node: ast.Module) -> Any:  # noqa: N802 - ast visitor name
+        # ``__all__ = [...]`` is common in LLM code and means nothing here: drop it
+        # (a dunder name would be refused) rather than refuse the answer.
+        node.body = [ast.copy_location(ast.Pass(), s) if is_dunder_all(s) else s for s in node.body]
         problem = _load_time_problem(node)
         if problem is not None:
             self.error(*problem)
@@ -839,11 +953,39 @@ class _Policy(RestrictingNodeTransformer):
         return super().check_name(node, name, allow_magic_methods)
 
 
-def compile_module(code: str) -> Any:
+def is_dunder_all(stmt: ast.stmt) -> bool:
+    """Whether ``stmt`` is a module-level ``__all__ = [...]`` of string constants.
+
+    Args:
+        stmt: a statement of the module body.
+
+    Returns:
+        ``True`` for ``__all__ = ["a", "b"]`` (list or tuple, optionally annotated).
+
+    Examples:
+        >>> is_dunder_all(ast.parse("__all__ = ['revise_state']").body[0])
+        True
+    """
+    if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
+        target, value = stmt.targets[0], stmt.value
+    elif isinstance(stmt, ast.AnnAssign) and stmt.value is not None:
+        target, value = stmt.target, stmt.value
+    else:
+        return False
+    return (
+        isinstance(target, ast.Name)
+        and target.id == "__all__"
+        and isinstance(value, (ast.List, ast.Tuple))
+        and all(isinstance(e, ast.Constant) and isinstance(e.value, str) for e in value.elts)
+    )
+
+
+def compile_module(code: str, *, line_map: tuple[int, ...] | None = None) -> Any:
     """Compile generated code with the restricted policy.
 
     Args:
         code: module source (already through :func:`static_check`).
+        line_map: where each code line sits in the answer (reasons name those lines).
 
     Returns:
         The code object.
@@ -870,7 +1012,10 @@ def compile_module(code: str) -> Any:
         lines = code.splitlines()
         where = ""
         if lineno is not None and 1 <= lineno <= len(lines):
-            where = f"line {lineno} (`{lines[lineno - 1].strip()[:80]}`): "
+            from lesr_torchrl.codegen.static import answer_line
+
+            shown = answer_line(line_map, lineno)
+            where = f"line {shown} (`{lines[lineno - 1].strip()[:80]}`): "
         raise CodeRejected(
             f"{where}{message.rstrip('.')}; only plain numerical code is allowed",
             "static",
@@ -915,6 +1060,9 @@ def exec_module(code: str) -> dict[str, Any]:
 
     Runs in the current process with no time or memory limit: the checker calls it in
     its child process; workers call it (via :func:`load_pair`) on code that passed.
+    The module's own values are then made read-only (:func:`_freeze`: lists, dicts
+    and sets become read-only subclasses, arrays lose ``flags.writeable``), so no call
+    can change them, by whatever route.
 
     Args:
         code: module source.
@@ -929,17 +1077,21 @@ def exec_module(code: str) -> dict[str, Any]:
     """
     compiled = compile_module(code)
     namespace = _namespace()
+    base = set(namespace)
     # A copied context: numpy settings the code changes (``np.errstate`` left open in
     # a suspended generator) stay in it instead of leaking into this process.
     contextvars.copy_context().run(exec, compiled, namespace)
+    for name in set(namespace) - base:
+        namespace[name] = _freeze(namespace[name])
     return namespace
 
 
 def as_vector(out: Any) -> np.ndarray:
     """Convert ``revise_state``'s output to a float64 array (1-D for one state).
 
-    Lists and tuples of numbers are accepted; ``None``, strings and ragged nests are
-    not.
+    Lists and tuples of numbers are accepted; ``None``, strings, complex numbers and
+    ragged nests are not (judged before any cast: float64 would parse ``'1.0'`` and
+    drop imaginary parts).
 
     Args:
         out: what ``revise_state`` returned.
@@ -959,13 +1111,48 @@ def as_vector(out: Any) -> np.ndarray:
     if isinstance(out, (str, bytes, dict, set)):
         raise ValueError(f"returned a {type(out).__name__}, not an array of numbers")
     try:
-        arr = np.asarray(out, dtype=np.float64)
+        arr = np.asarray(out)
     except (TypeError, ValueError) as err:
         raise ValueError(
             f"returned a {type(out).__name__} that is not a flat sequence of numbers "
             f"({err}); build it with np.concatenate([s, [f1, f2, ...]])"
         ) from None
-    return arr
+    return _real_float64(arr, type(out).__name__)
+
+
+def _real_float64(arr: np.ndarray, what: str) -> np.ndarray:
+    # The dtype is judged before any cast: float64 would parse numeric strings
+    # ('1.0' -> 1.0) and drop imaginary parts without a word.
+    kind = arr.dtype.kind
+    if kind == "O":
+        bad = [v for v in arr.reshape(-1).tolist() if not _is_real_number(v)]
+        if not bad:
+            return arr.astype(np.float64)
+        kind = "c" if isinstance(bad[0], complex) else "U" if isinstance(bad[0], str) else "O"
+        if kind == "O":
+            raise ValueError(
+                f"returned a {what} holding a {type(bad[0]).__name__}, not only real "
+                "numbers; return floats: np.concatenate([s, [f1, f2, ...]])"
+            )
+    if kind == "c":
+        raise ValueError(
+            f"returned complex values (a {what} of dtype {arr.dtype}); the output must be "
+            "real: take np.real(x), np.abs(x) or np.angle(x) of complex intermediates"
+        )
+    if kind in "US":
+        raise ValueError(
+            f"returned strings (a {what} of dtype {arr.dtype}), not numbers; return "
+            "floats computed from the state, never text"
+        )
+    if kind not in "biuf":
+        raise ValueError(f"returned a {what} of dtype {arr.dtype}, not real numbers; return floats")
+    return arr.astype(np.float64, copy=False)
+
+
+def _is_real_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating, np.bool_)) and not isinstance(
+        value, complex
+    )
 
 
 def as_reward(out: Any) -> float:
@@ -991,8 +1178,10 @@ def as_reward(out: Any) -> float:
     if isinstance(out, (str, bytes, dict, set)):
         raise ValueError(f"returned a {type(out).__name__}, not a number")
     try:
-        arr = np.asarray(out, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = _real_float64(np.asarray(out), type(out).__name__)
+    except (TypeError, ValueError) as err:
+        if str(err).startswith("returned"):
+            raise
         raise ValueError(f"returned a {type(out).__name__} that is not a number") from None
     if arr.size != 1:
         raise ValueError(

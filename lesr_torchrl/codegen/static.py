@@ -44,7 +44,7 @@ import difflib
 
 from lesr_torchrl.codegen.types import CodeRejected
 
-__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "static_check"]
+__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "answer_line", "static_check"]
 
 MAX_CODE_CHARS = 60_000  # real answers are 1-5 kB; longer text is not a module to run
 REQUIRED_FUNCTIONS = ("revise_state", "intrinsic_reward")
@@ -137,13 +137,18 @@ def _quote(lines: list[str], lineno: int | None) -> str:
 
 
 class _Checker:
-    def __init__(self, code: str):
+    def __init__(self, code: str, line_map: tuple[int, ...] | None = None):
         self.code = code
         self.lines = code.splitlines()
+        self.line_map = line_map
+
+    def label(self, lineno: int | None) -> int | None:
+        """The line as the author sees it: in the answer, when the code was extracted."""
+        return answer_line(self.line_map, lineno)
 
     def reject(self, node: ast.AST | None, message: str) -> CodeRejected:
         lineno = getattr(node, "lineno", None) if node is not None else None
-        where = f"line {lineno}{_quote(self.lines, lineno)}: " if lineno else ""
+        where = f"line {self.label(lineno)}{_quote(self.lines, lineno)}: " if lineno else ""
         return CodeRejected(where + message, "static", lineno)
 
     def run(self) -> None:
@@ -153,13 +158,25 @@ class _Checker:
                 "return only the two functions and their helpers",
                 "static",
             )
+        nul = self.code.find("\x00")
+        if nul >= 0:
+            # ast.parse reports a NUL byte without a position; give the author one.
+            lineno = self.code.count("\n", 0, nul) + 1
+            column = nul - (self.code.rfind("\n", 0, nul) + 1) + 1
+            raise CodeRejected(
+                f"SyntaxError at line {self.label(lineno)}, column {column}: the code "
+                "contains a NUL byte (\\x00), which Python source cannot contain. Return "
+                "one complete, valid Python module in plain text.",
+                "static",
+                lineno,
+            )
         try:
             tree = ast.parse(self.code, filename="<generated>")
         except SyntaxError as err:
             lineno = err.lineno
             raise CodeRejected(
-                f"SyntaxError at line {lineno}{_quote(self.lines, lineno)}: {err.msg}. "
-                "Return one complete, valid Python module.",
+                f"SyntaxError at line {self.label(lineno)}{_quote(self.lines, lineno)}: "
+                f"{err.msg}. Return one complete, valid Python module.",
                 "static",
                 lineno,
             ) from None
@@ -176,6 +193,14 @@ class _Checker:
         # Names and attributes that are the object of an attribute read (`np` in
         # `np.sqrt`): a module may appear only there.
         self.attribute_bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        from lesr_torchrl.codegen.sandbox import is_dunder_all
+
+        # ``__all__ = [...]`` at module level is the one dunder name allowed (as a target).
+        self.dunder_all = {
+            id(s.targets[0] if isinstance(s, ast.Assign) else s.target)
+            for s in tree.body
+            if is_dunder_all(s)
+        }
         self._top_level(tree)
         for node in ast.walk(tree):
             self._node(node)
@@ -183,7 +208,7 @@ class _Checker:
         self._purity(tree)
         from lesr_torchrl.codegen.sandbox import compile_module
 
-        compile_module(self.code)
+        compile_module(self.code, line_map=self.line_map)
 
     # -- bindings ---------------------------------------------------------------
 
@@ -345,6 +370,8 @@ class _Checker:
 
     def _name(self, node: ast.Name) -> None:
         name = node.id
+        if id(node) in self.dunder_all:
+            return
         if name.startswith("__"):
             raise self.reject(node, f"the name `{name}` is not allowed (names starting with `__`)")
         why = _FORBIDDEN_NAMES.get(name)
@@ -532,11 +559,35 @@ def _is_constant(node: ast.AST) -> bool:
     return False
 
 
-def static_check(code: str) -> None:
+def answer_line(line_map: tuple[int, ...] | None, lineno: int | None) -> int | None:
+    """Translate a line of the extracted code into the line of the answer it came from.
+
+    Args:
+        line_map: per code line, its 1-based line in the answer (0: a line the
+            extraction inserted), from :func:`~lesr_torchrl.codegen.extract.extract_code_lines`;
+            ``None`` when the code is the whole file.
+        lineno: 1-based line in the code.
+
+    Returns:
+        The answer's line (``lineno`` itself when it cannot be translated).
+
+    Examples:
+        >>> answer_line((4, 5, 0, 9), 2), answer_line(None, 2), answer_line((4,), 7)
+        (5, 2, 7)
+    """
+    if line_map and lineno is not None and 1 <= lineno <= len(line_map) and line_map[lineno - 1]:
+        return line_map[lineno - 1]
+    return lineno
+
+
+def static_check(code: str, *, line_map: tuple[int, ...] | None = None) -> None:
     """Check generated code without running it.
 
     Args:
         code: the module source (from :func:`extract_code`).
+        line_map: where each code line sits in the answer
+            (:func:`~lesr_torchrl.codegen.extract.extract_code_lines`): reasons then
+            name the answer's lines, as the author sees them.
 
     Raises:
         CodeRejected: ``stage="static"``; ``reason`` names and quotes the line and says
@@ -552,4 +603,4 @@ def static_check(code: str) -> None:
         ...     print(err.reason)
         line 1 (`import os`): `import os` is not allowed: only numpy and math may be imported, and the functions may only compute from their argument
     """
-    _Checker(code).run()
+    _Checker(code, line_map).run()
