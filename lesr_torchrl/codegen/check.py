@@ -13,13 +13,22 @@ killed at ``timeout_s`` wall-clock seconds. What counts as a pass:
   float32 observations);
 * ``intrinsic_reward(updated_s)`` returns one finite number with
   ``|r| <= REWARD_BOUND`` on every state;
-* both are pure: called again on the same states in reverse order they return
-  identical results, and neither modifies its argument;
-* each takes at most ``MAX_CALL_US`` microseconds per call (median over the states).
+* both are pure: called again on the same states in reverse order (sets of
+  strings iterated the other way round) they return identical results, called
+  twice on the same state after freed memory was filled with two different bytes
+  they return the same bits (no uninitialised memory), neither modifies its
+  argument or a module-level value (those are read-only, and compared before and
+  after), and a second worker under another ``PYTHONHASHSEED``, run at the same
+  time, computes the same outputs (training processes do not pin the seed);
+* each takes at most ``MAX_CALL_US`` microseconds per call on every state (the
+  slowest state decides; a call over the limit is timed again, best of two, so one
+  pause of a shared machine does not reject);
+* on edge states (zeros, 10x the largest magnitudes, their negatives) neither hangs
+  nor goes over the time limit.
 
 Then, as facts rather than verdicts: whether a 2-D batch of states gives the same
-rows (``batched``), and warnings for odd results on edge states (zeros, large
-values), which never reject.
+rows (``batched``), and warnings for odd results on edge states (NaN, exceptions,
+large rewards), which never reject.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,6 +72,9 @@ PREFIX_RTOL = 1e-5  # revise_state(s)[:d] == s within float32 precision
 PREFIX_ATOL = 1e-6
 _PHASE_TIMEOUT_S = 1.0  # each optional phase (batched call, edge states)
 _MAX_OUTPUT_BYTES = 1 << 20
+# The checker's worker pins the hash seed (reproducible verdicts); the second worker
+# runs under another one, as training processes (which do not pin it) may.
+_HASH_SEEDS = ("0", "1")
 
 _STATE_CACHE: dict[tuple[str, int, int], Any] = {}
 
@@ -135,13 +148,15 @@ def check_answer(
         >>> v.accepted, v.checked.n_features, v.checked.batched
         (True, 3, False)
     """
-    from lesr_torchrl.codegen.extract import extract_code
+    from lesr_torchrl.codegen.extract import extract_code_lines
 
     try:
-        code = extract_code(answer)
+        code, line_map = extract_code_lines(answer)
     except CodeRejected as err:
         return Verdict(False, err.stage, err.reason, answer=answer)
-    verdict = check_code(code, task, timeout_s=timeout_s, memory_mb=memory_mb, states=states)
+    verdict = check_code(
+        code, task, timeout_s=timeout_s, memory_mb=memory_mb, states=states, line_map=line_map
+    )
     return Verdict(
         verdict.accepted,
         verdict.stage,
@@ -160,6 +175,7 @@ def check_code(
     timeout_s: float = DEFAULT_TIMEOUT_S,
     memory_mb: float = DEFAULT_MEMORY_MB,
     states: np.ndarray | None = None,
+    line_map: tuple[int, ...] | None = None,
 ) -> Verdict:
     """Check a module's source: static check here, validation in a child process.
 
@@ -169,6 +185,8 @@ def check_code(
         timeout_s: wall-clock limit of the child process.
         memory_mb: memory the generated code may allocate.
         states: source states ``[n, d]`` (default: :func:`source_states`).
+        line_map: where each code line sits in the answer it was extracted from
+            (reasons then name the answer's lines); ``None``: the code is the file.
 
     Returns:
         A :class:`Verdict`; when accepted, ``verdict.checked`` is the
@@ -194,7 +212,7 @@ def check_code(
         if not np.isfinite(states).all():
             raise ValueError("states contain NaN or inf; pass real (finite) source states")
     try:
-        static_check(code)
+        static_check(code, line_map=line_map)
     except CodeRejected as err:
         return Verdict(False, err.stage, err.reason, code=code)
     if states is None:
@@ -211,8 +229,9 @@ def check_code(
         "phase_timeout_s": min(_PHASE_TIMEOUT_S, timeout_s / 4),
         "memory_mb": memory_mb,
         "cpu_s": timeout_s,
+        "line_map": list(line_map or ()),
     }
-    main, extra, failure = _run_worker(request, timeout_s, memory_mb)
+    main, extra, failure, second = _run_workers(request, timeout_s, memory_mb)
     if failure is not None:
         stage, reason = failure
         return Verdict(False, stage, reason, code=code)
@@ -221,10 +240,26 @@ def check_code(
         return Verdict(
             False, str(main.get("stage", "validate")), str(main.get("reason")), code=code
         )
+    if second is None or second.get("digest") != main.get("digest"):
+        got = "did not finish" if second is None else "gave different results"
+        if second is not None and second.get("error"):
+            got = f"raised {str(second['error'])[:200]}"
+        return Verdict(
+            False,
+            "validate",
+            f"in a second process with another hash seed (PYTHONHASHSEED) the same code "
+            f"on the same states {got}: the result depends on the iteration order of a "
+            "set (or of dict/set hashing) of strings, e.g. list({'a', 'b'}), "
+            "next(iter(a_set)), ''.join(a_set) or a loop over a set. That order differs "
+            "between the checker and every training process; use a list or tuple, or "
+            "sorted(the_set).",
+            code=code,
+        )
     feature_dim = int(main["feature_dim"])
-    warnings = tuple(str(w) for w in (extra or {}).get("warnings", ()))
+    warnings = tuple(str(w) for w in main.get("warnings", ()))
+    warnings += tuple(str(w) for w in (extra or {}).get("warnings", ()))
     if extra is None:
-        warnings += ("the optional checks (batched call, edge states) did not finish",)
+        warnings += ("the optional check (batched call) did not finish",)
     checked = CheckedCode(
         code=code,
         task_id=task.id,
@@ -235,11 +270,13 @@ def check_code(
         revise_state_us=float(main["revise_state_us"]),
         intrinsic_reward_us=float(main["intrinsic_reward_us"]),
         warnings=warnings,
+        max_call_s=max(float(main["revise_state_max_us"]), float(main["intrinsic_reward_max_us"]))
+        / 1e6,
     )
     return Verdict(True, "ok", "", checked=checked, code=code, warnings=warnings)
 
 
-def _worker_env() -> dict[str, str]:
+def _worker_env(hash_seed: str = _HASH_SEEDS[0]) -> dict[str, str]:
     root = str(Path(__file__).resolve().parents[2])
     env = {
         "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
@@ -249,7 +286,7 @@ def _worker_env() -> dict[str, str]:
         "OMP_NUM_THREADS": "1",
         "MKL_NUM_THREADS": "1",
         "PYTHONDONTWRITEBYTECODE": "1",
-        "PYTHONHASHSEED": "0",
+        "PYTHONHASHSEED": hash_seed,
     }
     for key in ("LD_LIBRARY_PATH", "LANG", "LC_ALL", "TMPDIR"):
         if key in os.environ:
@@ -257,27 +294,86 @@ def _worker_env() -> dict[str, str]:
     return env
 
 
+def _spawn(hash_seed: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "lesr_torchrl.codegen._worker"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=_worker_env(hash_seed),
+        cwd="/",
+        start_new_session=True,  # a hard kill reaches anything it might leave behind
+    )
+
+
+def _communicate(
+    proc: subprocess.Popen, payload: bytes, timeout_s: float
+) -> tuple[bytes, bytes, bool]:
+    try:
+        stdout, stderr = proc.communicate(payload, timeout=timeout_s)
+        return stdout, stderr, False
+    except subprocess.TimeoutExpired:
+        _kill(proc)
+        stdout, stderr = proc.communicate()
+        return stdout, stderr, True
+
+
+def _run_workers(
+    request: dict[str, Any], timeout_s: float, memory_mb: float
+) -> tuple[dict | None, dict | None, tuple[str, str] | None, dict | None]:
+    """The full validation and, at the same time, the outputs under another hash seed.
+
+    Returns:
+        ``(main, extra, failure, second)``: the main worker's result lines (or the
+        failure), and the second worker's ``outputs`` line (``None`` when it gave
+        none, or when the main result makes it moot).
+    """
+    second_payload = json.dumps({**request, "mode": "outputs"}).encode()
+    second_proc = _spawn(_HASH_SEEDS[1])
+    result: list[tuple[bytes, bytes, bool]] = []
+    thread = threading.Thread(
+        target=lambda: result.append(_communicate(second_proc, second_payload, timeout_s)),
+        daemon=True,
+    )
+    thread.start()
+    try:
+        main, extra, failure = _run_worker(request, timeout_s, memory_mb)
+    except BaseException:
+        _kill(second_proc)
+        raise
+    if failure is not None or main is None or not main.get("ok"):
+        _kill(second_proc)  # the verdict is a rejection already
+        thread.join()
+        return main, extra, failure, None
+    thread.join()
+    stdout, stderr, timed_out = result[0] if result else (b"", b"", True)
+    started, second = False, None
+    for line in stdout[:_MAX_OUTPUT_BYTES].decode(errors="replace").splitlines():
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(obj, dict) and obj.get("phase") == "start":
+            started = True
+        elif isinstance(obj, dict) and obj.get("phase") == "outputs" and second is None:
+            second = obj
+    if not started and not timed_out and (second_proc.returncode or 0) >= 0:
+        # As for the main worker: dead before any generated code ran is an
+        # installation problem, not a verdict on the candidate.
+        raise RuntimeError(
+            "the code checker's second worker process failed to start (exit status "
+            f"{second_proc.returncode}): {stderr.decode(errors='replace').strip()[-2000:]}"
+        )
+    return main, extra, failure, second
+
+
 def _run_worker(
     request: dict[str, Any], timeout_s: float, memory_mb: float
 ) -> tuple[dict | None, dict | None, tuple[str, str] | None]:
     payload = json.dumps(request).encode()
     start = time.monotonic()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "lesr_torchrl.codegen._worker"],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env=_worker_env(),
-        cwd="/",
-        start_new_session=True,  # a hard kill reaches anything it might leave behind
-    )
-    try:
-        stdout, stderr = proc.communicate(payload, timeout=timeout_s)
-        timed_out = False
-    except subprocess.TimeoutExpired:
-        _kill(proc)
-        stdout, stderr = proc.communicate()
-        timed_out = True
+    proc = _spawn(_HASH_SEEDS[0])
+    stdout, stderr, timed_out = _communicate(proc, payload, timeout_s)
     elapsed = time.monotonic() - start
     started, main, extra = _parse(stdout[:_MAX_OUTPUT_BYTES])
     if main is not None:
@@ -368,6 +464,8 @@ def _parse(stdout: bytes) -> tuple[bool, dict | None, dict | None]:
             int(main["feature_dim"])
             float(main["revise_state_us"])
             float(main["intrinsic_reward_us"])
+            float(main["revise_state_max_us"])
+            float(main["intrinsic_reward_max_us"])
         except (KeyError, TypeError, ValueError):
             main = None
     return started, main, extra

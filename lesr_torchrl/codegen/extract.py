@@ -16,26 +16,31 @@ with helper functions and constants beside the two required ones. The rule:
 4. Otherwise the definitions of all blocks are merged in order (a later definition
    of a name replaces an earlier one); usage examples (module-level calls, ``if
    __name__ == "__main__":``) are dropped.
+
+Answers over :data:`MAX_ANSWER_CHARS` are refused before any scanning, and the
+scanning is linear in the answer (a line scanner, no regular expression over the
+whole text). Every extracted line remembers its line in the answer
+(:func:`extract_code_lines`), so reasons name the lines the author wrote.
 """
 
 from __future__ import annotations
 
 import ast
+import bisect
 import builtins
 import re
 
 from lesr_torchrl.codegen.types import CodeRejected
 
-__all__ = ["extract_code"]
+__all__ = ["MAX_ANSWER_CHARS", "extract_code", "extract_code_lines"]
 
-_FENCE = re.compile(
-    r"^[ \t]*(?P<fence>`{3,}|~{3,})[ \t]*(?P<lang>[\w+.-]*)[^\n]*\n(?P<body>.*?)^[ \t]*(?P=fence)[ \t]*$",
-    re.M | re.S,
-)
+MAX_ANSWER_CHARS = 200_000  # real answers, chain-of-thought included, are under 40 kB
+_OPEN_FENCE = re.compile(r"[ \t]*(`{3,}|~{3,})[ \t]*([\w+.-]*)")
 _NON_PYTHON = {"bash", "sh", "shell", "console", "json", "yaml", "toml", "text", "txt", "output"}
 _CODE_START = re.compile(
     r"^(import \w|from [\w.]+ import |def \w|@\w|[A-Za-z_]\w*(\s*,\s*[A-Za-z_]\w*)*\s*=[^=]|#)"
 )
+_MAX_SHRINK = 10  # trailing lines dropped to make a run of code lines parse
 _REQUIRED = ("revise_state", "intrinsic_reward")
 _NO_CODE = (
     "the answer contains no Python code defining `revise_state` and `intrinsic_reward`; "
@@ -43,26 +48,59 @@ _NO_CODE = (
     "by the extra features) and `intrinsic_reward(updated_s)` (returning a float)"
 )
 
+# A block of code and, per line, its 1-based line in the answer (0: inserted).
+_Block = tuple[str, tuple[int, ...]]
 
-def _fenced_blocks(answer: str) -> list[str]:
-    blocks = []
-    for m in _FENCE.finditer(answer):
-        lang = m.group("lang").lower()
-        if lang in _NON_PYTHON:
+
+def _fenced_blocks(lines: list[str]) -> list[_Block]:
+    # CommonMark-style: a fence of >= 3 backticks or tildes opens; the next line that
+    # is only a fence of the same character, at least as long, closes. The closing
+    # lines are indexed once, so the scan is linear however many fences never close.
+    closers: dict[tuple[str, int], list[int]] = {}
+    for i, line in enumerate(lines):
+        bare = line.strip(" \t\r")
+        if len(bare) >= 3 and bare[0] in "`~" and bare == bare[0] * len(bare):
+            closers.setdefault((bare[0], len(bare)), []).append(i)
+    blocks: list[_Block] = []
+    i = 0
+    while i < len(lines):
+        m = _OPEN_FENCE.match(lines[i])
+        if m is None:
+            i += 1
             continue
-        blocks.append(_dedent(m.group("body")))
+        fence = m.group(1)
+        close = None
+        for (char, length), where in closers.items():
+            if char == fence[0] and length >= len(fence):
+                k = bisect.bisect_right(where, i)
+                if k < len(where) and (close is None or where[k] < close):
+                    close = where[k]
+        if close is None:
+            i += 1
+            continue
+        if m.group(2).lower() not in _NON_PYTHON:
+            blocks.append(_dedent(lines[i + 1 : close], i + 2))
+        i = close + 1
     return blocks
 
 
-def _dedent(text: str) -> str:
+def _dedent(lines: list[str], first: int) -> _Block:
     import textwrap
 
-    return textwrap.dedent(text).strip("\n") + "\n"
+    text = textwrap.dedent("\n".join(lines) + "\n")
+    rows = text.split("\n")[:-1]
+    numbers = list(range(first, first + len(rows)))
+    while rows and not rows[0]:
+        rows.pop(0)
+        numbers.pop(0)
+    while rows and not rows[-1]:
+        rows.pop()
+        numbers.pop()
+    return "\n".join(rows) + "\n", tuple(numbers)
 
 
-def _unfenced_blocks(answer: str) -> list[str]:
-    lines = answer.splitlines()
-    blocks: list[str] = []
+def _unfenced_blocks(lines: list[str]) -> list[_Block]:
+    blocks: list[_Block] = []
     i = 0
     while i < len(lines):
         if not _CODE_START.match(lines[i]) or lines[i].startswith("#"):
@@ -75,26 +113,30 @@ def _unfenced_blocks(answer: str) -> list[str]:
                 j += 1
                 continue
             break
-        block = "\n".join(lines[i:j]).strip("\n") + "\n"
-        blocks.append(block)
+        end = j
+        while end > i and not lines[end - 1].strip():
+            end -= 1
+        blocks.append(("\n".join(lines[i:end]) + "\n", tuple(range(i + 1, end + 1))))
         i = j
-    return _shrink_to_parse(blocks)
+    return [_shrink_to_parse(b) for b in blocks]
 
 
-def _shrink_to_parse(blocks: list[str]) -> list[str]:
+def _shrink_to_parse(block: _Block) -> _Block:
     # A run of code lines may swallow a trailing prose line that starts like code
-    # ("Note = ..."); drop trailing lines until it parses.
-    out = []
-    for block in blocks:
-        lines = block.splitlines()
-        for end in range(len(lines), 0, -1):
-            text = "\n".join(lines[:end]) + "\n"
-            if _parse(text) is not None:
-                out.append(text)
-                break
-        else:
-            out.append(block)
-    return out
+    # ("Note = ..."); drop a few trailing lines until it parses. Not when that would
+    # drop a required function: then the block's own syntax error is the answer.
+    text, numbers = block
+    if _parse(text) is not None:
+        return block
+    lines = text.splitlines()
+    for end in range(len(lines) - 1, max(len(lines) - 1 - _MAX_SHRINK, 0), -1):
+        kept = "\n".join(lines[:end]) + "\n"
+        tree = _parse(kept)
+        if tree is None:
+            continue
+        lost = [n for n in _REQUIRED if f"def {n}" in text and n not in _defined(tree)]
+        return block if lost else (kept, numbers[:end])
+    return block
 
 
 def _parse(text: str) -> ast.Module | None:
@@ -137,25 +179,42 @@ def _used_names(stmts: list[ast.stmt]) -> set[str]:
     }
 
 
-def _source(text: str, stmt: ast.stmt) -> str:
+def _source(block: _Block, stmt: ast.stmt) -> _Block:
+    text, numbers = block
     lines = text.splitlines()
     start = stmt.lineno
     if getattr(stmt, "decorator_list", None):
         start = min(d.lineno for d in stmt.decorator_list)
-    return "\n".join(lines[start - 1 : stmt.end_lineno]) + "\n"
+    end = stmt.end_lineno or start
+    return "\n".join(lines[start - 1 : end]) + "\n", numbers[start - 1 : end]
 
 
-def _definitions(text: str, tree: ast.Module) -> list[tuple[set[str], ast.stmt, str]]:
-    return [(_stmt_names(s), s, _source(text, s)) for s in tree.body if not _is_usage(s)]
+def _definitions(block: _Block, tree: ast.Module) -> list[tuple[set[str], ast.stmt, _Block]]:
+    return [(_stmt_names(s), s, _source(block, s)) for s in tree.body if not _is_usage(s)]
 
 
-def _join(parts: list[str]) -> str:
-    out: list[str] = []
-    for p in parts:
-        if out and (p.startswith(("def ", "@")) or out[-1].startswith(("def ", "@"))):
-            out.append("\n")
-        out.append(p)
-    return "\n".join(s.rstrip("\n") for s in out).replace("\n\n\n\n", "\n\n\n") + "\n"
+def _join(parts: list[_Block]) -> _Block:
+    rows: list[str] = []
+    numbers: list[int] = []
+    previous = ""
+    for text, nums in parts:
+        if rows and (text.startswith(("def ", "@")) or previous.startswith(("def ", "@"))):
+            rows.append("")
+            numbers.append(0)
+        part = text.rstrip("\n").split("\n")
+        rows.extend(part)
+        numbers.extend(nums[: len(part)])
+        numbers.extend([0] * (len(part) - len(nums)))
+        previous = text
+    # At most two blank lines in a row (merged blocks bring their own).
+    out_rows: list[str] = []
+    out_numbers: list[int] = []
+    for row, number in zip(rows, numbers, strict=True):
+        if not row and len(out_rows) >= 3 and not any(out_rows[-3:]):
+            continue
+        out_rows.append(row)
+        out_numbers.append(number)
+    return "\n".join(out_rows) + "\n", tuple(out_numbers)
 
 
 def extract_code(answer: str) -> str:
@@ -168,7 +227,8 @@ def extract_code(answer: str) -> str:
         The module source.
 
     Raises:
-        CodeRejected: ``stage="extract"`` when the answer contains no such code.
+        CodeRejected: ``stage="extract"`` when the answer contains no such code or is
+            over :data:`MAX_ANSWER_CHARS` characters.
 
     Examples:
         >>> text = '''Sure! First a helper:
@@ -187,23 +247,53 @@ def extract_code(answer: str) -> str:
         >>> print(extract_code(text).splitlines()[0])
         def speed(s):
     """
+    return extract_code_lines(answer)[0]
+
+
+def extract_code_lines(answer: str) -> tuple[str, tuple[int, ...]]:
+    """:func:`extract_code`, with the answer's line of every line of the code.
+
+    Args:
+        answer: the LLM's whole response.
+
+    Returns:
+        ``(code, line_map)``: ``line_map[i]`` is the 1-based line of the answer that
+        code line ``i + 1`` comes from (0 for a blank line the extraction inserted).
+
+    Raises:
+        CodeRejected: as :func:`extract_code`.
+
+    Examples:
+        >>> extract_code_lines("Here:\\n```python\\nx = 1\\n```\\n")
+        ('x = 1\\n', (3,))
+    """
     if not isinstance(answer, str) or not answer.strip():
         raise CodeRejected("the answer is empty. " + _NO_CODE, "extract")
-    blocks = _fenced_blocks(answer)
+    if len(answer) > MAX_ANSWER_CHARS:
+        raise CodeRejected(
+            f"the answer is {len(answer)} characters long (limit {MAX_ANSWER_CHARS}); "
+            "answer briefly, with one ```python block that defines `revise_state(s)` and "
+            "`intrinsic_reward(updated_s)`",
+            "extract",
+        )
+    lines = answer.split("\n")
+    blocks = _fenced_blocks(lines)
     fenced = bool(blocks)
     if not blocks:
         whole = _parse(answer)
         if whole is not None and _defined(whole):
-            blocks = [answer.strip("\n") + "\n"]
+            lead = len(answer) - len(answer.lstrip("\n"))
+            text = answer.strip("\n") + "\n"
+            blocks = [(text, tuple(range(lead + 1, lead + 1 + text.count("\n"))))]
         else:
-            blocks = _unfenced_blocks(answer)
-    parsed = [(b, _parse(b)) for b in blocks]
+            blocks = _unfenced_blocks(lines)
+    parsed = [(b, _parse(b[0])) for b in blocks]
     good = [(b, t) for b, t in parsed if t is not None]
     if not any(_defined(t) for _, t in good):
         # Nothing usable parses: hand the likeliest block to the static check, which
         # reports its syntax error by line.
         for b, t in parsed:
-            if t is None and ("revise_state" in b or "intrinsic_reward" in b):
+            if t is None and ("revise_state" in b[0] or "intrinsic_reward" in b[0]):
                 return b
         # A code block without the functions (a file of imports only, say): its own
         # static reason (forbidden import, missing function) says more than "no code".
@@ -217,11 +307,11 @@ def extract_code(answer: str) -> str:
     complete = [i for i, (_, t) in enumerate(good) if set(_REQUIRED) <= _defined(t)]
     if complete:
         k = complete[-1]
-        text, tree = good[k]
+        block, tree = good[k]
         primary = [s for s in tree.body if not _is_usage(s)]
         own = set().union(*(_stmt_names(s) for s in primary)) if primary else set()
         # Definitions the primary block needs from elsewhere, transitively.
-        pool: dict[str, str] = {}
+        pool: dict[str, _Block] = {}
         pool_stmts: dict[str, ast.stmt] = {}
         for i, (b, t) in enumerate(good):
             if i == k:
@@ -231,7 +321,7 @@ def extract_code(answer: str) -> str:
                     pool[name] = src
                     pool_stmts[name] = stmt
         need = _used_names(primary) - own - set(dir(builtins))
-        chosen: list[str] = []
+        chosen: list[_Block] = []
         seen: set[str] = set()
         while need:
             name = need.pop()
@@ -241,20 +331,20 @@ def extract_code(answer: str) -> str:
             if pool[name] not in chosen:
                 chosen.append(pool[name])
             need |= _used_names([pool_stmts[name]]) - own - set(dir(builtins))
-        body = [_source(text, s) for s in primary]
+        body = [_source(block, s) for s in primary]
         # Keep the helpers in answer order (imports first), then the primary block.
         order = {src: idx for idx, src in enumerate(pool.values())}
-        chosen.sort(key=lambda src: (not src.startswith(("import", "from")), order[src]))
+        chosen.sort(key=lambda src: (not src[0].startswith(("import", "from")), order[src]))
         return _join(chosen + body)
 
     # No single complete block: merge all definitions, later ones replacing earlier.
-    merged: list[tuple[set[str], str]] = []
+    merged: list[tuple[set[str], _Block]] = []
     for b, t in good:
         for names, _stmt, src in _definitions(b, t):
             if names:
                 merged = [(n, s) for n, s in merged if not (n and n <= names)]
-            if src not in (s for _, s in merged):
+            if src[0] not in (s[0] for _, s in merged):
                 merged.append((names, src))
     parts = [s for _, s in merged]
-    parts.sort(key=lambda src: not src.startswith(("import ", "from ")))  # imports first
+    parts.sort(key=lambda src: not src[0].startswith(("import ", "from ")))  # imports first
     return _join(parts)

@@ -85,6 +85,7 @@ __all__ = [
     "ATTRIBUTE_ALLOWED",
     "AVAILABLE_NAMES",
     "GENERATED_FILENAME",
+    "LOADER_NAMES",
     "NUMPY_ALLOWED",
     "allowed_names",
     "as_reward",
@@ -1053,6 +1054,10 @@ def _namespace() -> dict[str, Any]:
         "_print_": _SilentPrint,
         "__metaclass__": None,
     }
+
+
+# The names the loader puts in every module namespace (everything else the code defined).
+LOADER_NAMES = frozenset(_namespace())
 
 
 def exec_module(code: str) -> dict[str, Any]:

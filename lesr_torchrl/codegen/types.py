@@ -22,6 +22,13 @@ class CheckedCode:
         revise_state_us: median microseconds per ``revise_state`` call (one state).
         intrinsic_reward_us: median microseconds per ``intrinsic_reward`` call.
         warnings: odd results on edge states (zeros, large values); not rejections.
+        max_call_s: the worst single call measured while checking, in seconds: the
+            largest wall-clock time of one ``revise_state`` or one
+            ``intrinsic_reward`` call (one state) over every validated state, real
+            and edge states, first calls included. Every call was also under the
+            checker's per-call limit (``MAX_CALL_US``, after re-timing slow calls),
+            so a per-call watchdog in training can be a multiple of this value;
+            ``0.0`` for records made before it was measured.
     """
 
     code: str
@@ -33,6 +40,7 @@ class CheckedCode:
     revise_state_us: float = 0.0
     intrinsic_reward_us: float = 0.0
     warnings: tuple[str, ...] = ()
+    max_call_s: float = 0.0
 
 
 @dataclass(frozen=True)
