@@ -24,8 +24,14 @@ the reason goes back to the LLM verbatim. What is refused:
   Attributes of other objects (``s.tofile``) are left to the restricted loader,
   which knows the object's type;
 * ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
-  function writing into or calling a mutating method on a module-level variable,
-  mutable default arguments: all of them keep state between calls;
+  function writing into or calling a mutating method on a module-level variable or
+  a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
+  output (``out=_B``, ``np.add(a, b, _B)``), mutable default arguments: all of them
+  keep state between calls (the loader makes module-level values read-only too, so
+  a route this rule does not see fails when it runs);
+* calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
+  ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
+  directive;
 * classes, ``async``, ``match``, decorators, module-level statements other than imports,
   constants, functions and docstrings;
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
@@ -326,6 +332,23 @@ class _Checker:
                 "`np.ndarray(...)` is not available: it builds arrays over raw memory; "
                 "use np.zeros(shape) or np.array(values) (isinstance(x, np.ndarray) is fine)",
             )
+        elif isinstance(node, ast.Call):
+            self._uninitialised(node)
+        elif (
+            isinstance(node, ast.Subscript)
+            and isinstance(node.value, ast.Attribute)
+            and node.value.attr in ("r_", "c_")
+            and self._module_of(node.value.value) == "numpy"
+            and any(
+                isinstance(n, ast.Constant) and isinstance(n.value, (str, bytes))
+                for n in ast.walk(node.slice)
+            )
+        ):
+            raise self.reject(
+                node,
+                f"`np.{node.value.attr}[...]` with a string directive is not allowed (numpy "
+                "evaluates it, names included); use np.concatenate([...]) or np.stack([...])",
+            )
         elif isinstance(node, (ast.Global, ast.Nonlocal)):
             word = "global" if isinstance(node, ast.Global) else "nonlocal"
             raise self.reject(
@@ -343,6 +366,32 @@ class _Checker:
                 raise self.reject(
                     node.decorator_list[0],
                     f"decorators are not allowed (on `{node.name}`); write plain functions",
+                )
+
+    def _uninitialised(self, node: ast.Call) -> None:
+        """Calls that leave entries of their result unwritten (stale memory)."""
+        import numpy as np
+
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else None
+        numpy_call = isinstance(func, ast.Attribute) and self._module_of(func.value) == "numpy"
+        keywords = {kw.arg: kw.value for kw in node.keywords if kw.arg}
+        if numpy_call and name == "pad":
+            mode = keywords.get("mode", node.args[2] if len(node.args) > 2 else None)
+            if isinstance(mode, ast.Constant) and mode.value == "empty":
+                raise self.reject(
+                    node,
+                    "`np.pad(..., mode='empty')` leaves the padding uninitialised (stale "
+                    "memory, different on every call); use mode='constant' or mode='edge'",
+                )
+        if "where" in keywords and "out" not in keywords:
+            ufunc = numpy_call and isinstance(getattr(np, name or "", None), np.ufunc)
+            if ufunc or name in ("clip", "outer"):
+                raise self.reject(
+                    node,
+                    f"`{name}(..., where=...)` without `out=` leaves the entries where the "
+                    "condition is False uninitialised (stale memory); use "
+                    "np.where(cond, value, default) instead",
                 )
 
     def _import_from(self, node: ast.ImportFrom) -> None:
@@ -514,6 +563,43 @@ class _Checker:
 
     # -- purity -----------------------------------------------------------------
 
+    @staticmethod
+    def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> set[str]:
+        """Local names bound to a module-level value or part of one (``h = _H``)."""
+        aliases: set[str] = set()
+        changed = True
+        while changed:
+            changed = False
+            for n in nodes:
+                pairs: list[tuple[ast.AST, ast.AST]] = []
+                if isinstance(n, ast.Assign):
+                    pairs = [(t, n.value) for t in n.targets]
+                elif isinstance(n, (ast.For, ast.comprehension)):
+                    pairs = [(n.target, n.iter)]
+                elif isinstance(n, ast.NamedExpr):
+                    pairs = [(n.target, n.value)]
+                for target, value in pairs:
+                    root = _alias_root(value)
+                    if root is None or root not in shared | aliases:
+                        continue
+                    for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
+                        if name not in aliases:
+                            aliases.add(name)
+                            changed = True
+        return aliases
+
+    def _positional_outs(self, call: ast.Call) -> list[ast.AST]:
+        """Arguments a numpy ufunc writes into (``np.add(a, b, out)``)."""
+        import numpy as np
+
+        func = call.func
+        if not (isinstance(func, ast.Attribute) and self._module_of(func.value) == "numpy"):
+            return []
+        ufunc = getattr(np, func.attr, None)
+        if not isinstance(ufunc, np.ufunc):
+            return []
+        return list(call.args[ufunc.nin :])
+
     def _purity(self, tree: ast.Module) -> None:
         module_vars = self.module_names - self.numpy_aliases - self.math_aliases
         if not module_vars:
@@ -526,6 +612,7 @@ class _Checker:
                 n.id for n in nodes if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
             }
             shared = module_vars - local
+            shared |= self._aliases_of(nodes, shared)
             fname = getattr(fn, "name", "lambda")
             for n in nodes:
                 hits: list[str | None] = []
@@ -534,13 +621,24 @@ class _Checker:
                 if isinstance(n, ast.Call):
                     if isinstance(n.func, ast.Attribute) and n.func.attr in _MUTATORS:
                         hits.append(_root_name(n.func.value))
-                    hits += [_root_name(kw.value) for kw in n.keywords if kw.arg == "out"]
+                    for kw in n.keywords:
+                        if kw.arg == "out":
+                            outs = kw.value.elts if isinstance(kw.value, ast.Tuple) else [kw.value]
+                            hits += [_root_name(o) for o in outs]
+                    hits += [_root_name(a) for a in self._positional_outs(n)]
                 for hit in hits:
                     if hit is not None and hit in shared:
                         raise self.reject(
                             n,
                             f"`{fname}` modifies the module-level variable `{hit}`. {_STATE_HINT}",
                         )
+
+
+def _alias_root(node: ast.AST) -> str | None:
+    # `_H`, `_W[:3]`, `_D["k"]`: the same object (or a view of it); a call is a new one.
+    while isinstance(node, ast.Subscript):
+        node = node.value
+    return node.id if isinstance(node, ast.Name) else None
 
 
 def _root_name(node: ast.AST) -> str | None:

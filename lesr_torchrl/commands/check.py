@@ -63,21 +63,37 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rich.console import Console
+    from rich.text import Text
 
     from lesr_torchrl.codegen import check
     from lesr_torchrl.tasks import get_task
 
+    # Candidate code, reasons, warnings, file names and exception text are data: they
+    # go out as rich Text (never parsed as markup) or with markup and highlight off.
     console = Console(stderr=False, highlight=False)
+
+    def error(message: str) -> int:
+        Console(stderr=True, highlight=False).print(
+            Text.assemble(("error:", "red"), " ", message), soft_wrap=True
+        )
+        return 2
+
     try:
         task = get_task(args.task)
     except KeyError as err:
-        Console(stderr=True).print(f"[red]error:[/red] {err.args[0] if err.args else err}")
-        return 2
+        return error(str(err.args[0] if err.args else err))
     try:
-        answer = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
+        raw = sys.stdin.buffer.read() if args.file == "-" else Path(args.file).read_bytes()
     except OSError as err:
-        Console(stderr=True).print(f"[red]error:[/red] cannot read {args.file}: {err}")
-        return 2
+        return error(f"cannot read {args.file}: {err}")
+    try:
+        answer = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw.count(b"\n", 0, err.start) + 1
+        return error(
+            f"{args.file} is not UTF-8 text (byte 0x{raw[err.start]:02x} at line {line}, "
+            f"offset {err.start}); save the answer as UTF-8"
+        )
     states = check.source_states(task, args.states, args.seed)
     verdict = check.check_answer(
         answer,
@@ -103,10 +119,13 @@ def run(args: argparse.Namespace) -> int:
             f"  revise_state {c.revise_state_us:.1f} us/call, "
             f"intrinsic_reward {c.intrinsic_reward_us:.1f} us/call (median)"
         )
+        console.print(f"  slowest call: {c.max_call_s * 1e3:.3f} ms")
         console.print(f"  batched: {'yes' if c.batched else 'no (called per state)'}")
         for w in c.warnings:
-            console.print(f"  [yellow]warning:[/yellow] {w}", markup=True)
+            console.print(Text.assemble("  ", ("warning:", "yellow"), " ", w), soft_wrap=True)
         return 0
-    console.print(f"[bold red]rejected[/bold red] on {task.id} (stage: {verdict.stage})")
-    console.print(verdict.reason, markup=False, soft_wrap=True)
+    console.print(
+        Text.assemble(("rejected", "bold red"), f" on {task.id} (stage: {verdict.stage})")
+    )
+    console.print(Text(verdict.reason), soft_wrap=True)
     return 1
