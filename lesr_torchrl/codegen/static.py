@@ -564,9 +564,10 @@ class _Checker:
     # -- purity -----------------------------------------------------------------
 
     @staticmethod
-    def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> set[str]:
-        """Local names bound to a module-level value or part of one (``h = _H``)."""
-        aliases: set[str] = set()
+    def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> dict[str, str]:
+        """Local names bound to a module-level value or part of one (``h = _H``),
+        each mapped to the module-level name."""
+        aliases: dict[str, str] = {}
         changed = True
         while changed:
             changed = False
@@ -580,11 +581,11 @@ class _Checker:
                     pairs = [(n.target, n.value)]
                 for target, value in pairs:
                     root = _alias_root(value)
-                    if root is None or root not in shared | aliases:
+                    if root is None or (root not in shared and root not in aliases):
                         continue
                     for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
-                        if name not in aliases:
-                            aliases.add(name)
+                        if name not in aliases and name != root:
+                            aliases[name] = aliases.get(root, root)
                             changed = True
         return aliases
 
@@ -612,7 +613,8 @@ class _Checker:
                 n.id for n in nodes if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
             }
             shared = module_vars - local
-            shared |= self._aliases_of(nodes, shared)
+            aliases = self._aliases_of(nodes, shared)
+            shared |= set(aliases)
             fname = getattr(fn, "name", "lambda")
             for n in nodes:
                 hits: list[str | None] = []
@@ -628,9 +630,11 @@ class _Checker:
                     hits += [_root_name(a) for a in self._positional_outs(n)]
                 for hit in hits:
                     if hit is not None and hit in shared:
+                        via = f" (through `{hit}`)" if hit in aliases else ""
                         raise self.reject(
                             n,
-                            f"`{fname}` modifies the module-level variable `{hit}`. {_STATE_HINT}",
+                            f"`{fname}` modifies the module-level variable "
+                            f"`{aliases.get(hit, hit)}`{via}. {_STATE_HINT}",
                         )
 
 
