@@ -408,6 +408,7 @@ def test_nul_byte_in_answer_names_the_answer_line():
         "````` x\n" * 7000,
         ("```python\n" + "a, " * 40 + "\n") * 400,
         "x = (\n" * 10000,
+        "``` a\n" + "```python\nx\n" * 5000,
     ],
 )
 def test_extraction_is_fast_on_adversarial_answers(answer):
