@@ -24,8 +24,14 @@ the reason goes back to the LLM verbatim. What is refused:
   Attributes of other objects (``s.tofile``) are left to the restricted loader,
   which knows the object's type;
 * ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
-  function writing into or calling a mutating method on a module-level variable,
-  mutable default arguments: all of them keep state between calls;
+  function writing into or calling a mutating method on a module-level variable or
+  a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
+  output (``out=_B``, ``np.add(a, b, _B)``), mutable default arguments: all of them
+  keep state between calls (the loader makes module-level values read-only too, so
+  a route this rule does not see fails when it runs);
+* calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
+  ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
+  directive;
 * classes, ``async``, ``match``, decorators, module-level statements other than imports,
   constants, functions and docstrings;
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
@@ -44,7 +50,7 @@ import difflib
 
 from lesr_torchrl.codegen.types import CodeRejected
 
-__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "static_check"]
+__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "answer_line", "static_check"]
 
 MAX_CODE_CHARS = 60_000  # real answers are 1-5 kB; longer text is not a module to run
 REQUIRED_FUNCTIONS = ("revise_state", "intrinsic_reward")
@@ -137,13 +143,18 @@ def _quote(lines: list[str], lineno: int | None) -> str:
 
 
 class _Checker:
-    def __init__(self, code: str):
+    def __init__(self, code: str, line_map: tuple[int, ...] | None = None):
         self.code = code
         self.lines = code.splitlines()
+        self.line_map = line_map
+
+    def label(self, lineno: int | None) -> int | None:
+        """The line as the author sees it: in the answer, when the code was extracted."""
+        return answer_line(self.line_map, lineno)
 
     def reject(self, node: ast.AST | None, message: str) -> CodeRejected:
         lineno = getattr(node, "lineno", None) if node is not None else None
-        where = f"line {lineno}{_quote(self.lines, lineno)}: " if lineno else ""
+        where = f"line {self.label(lineno)}{_quote(self.lines, lineno)}: " if lineno else ""
         return CodeRejected(where + message, "static", lineno)
 
     def run(self) -> None:
@@ -153,13 +164,25 @@ class _Checker:
                 "return only the two functions and their helpers",
                 "static",
             )
+        nul = self.code.find("\x00")
+        if nul >= 0:
+            # ast.parse reports a NUL byte without a position; give the author one.
+            lineno = self.code.count("\n", 0, nul) + 1
+            column = nul - (self.code.rfind("\n", 0, nul) + 1) + 1
+            raise CodeRejected(
+                f"SyntaxError at line {self.label(lineno)}, column {column}: the code "
+                "contains a NUL byte (\\x00), which Python source cannot contain. Return "
+                "one complete, valid Python module in plain text.",
+                "static",
+                lineno,
+            )
         try:
             tree = ast.parse(self.code, filename="<generated>")
         except SyntaxError as err:
             lineno = err.lineno
             raise CodeRejected(
-                f"SyntaxError at line {lineno}{_quote(self.lines, lineno)}: {err.msg}. "
-                "Return one complete, valid Python module.",
+                f"SyntaxError at line {self.label(lineno)}{_quote(self.lines, lineno)}: "
+                f"{err.msg}. Return one complete, valid Python module.",
                 "static",
                 lineno,
             ) from None
@@ -176,6 +199,14 @@ class _Checker:
         # Names and attributes that are the object of an attribute read (`np` in
         # `np.sqrt`): a module may appear only there.
         self.attribute_bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        from lesr_torchrl.codegen.sandbox import is_dunder_all
+
+        # ``__all__ = [...]`` at module level is the one dunder name allowed (as a target).
+        self.dunder_all = {
+            id(s.targets[0] if isinstance(s, ast.Assign) else s.target)
+            for s in tree.body
+            if is_dunder_all(s)
+        }
         self._top_level(tree)
         for node in ast.walk(tree):
             self._node(node)
@@ -183,7 +214,7 @@ class _Checker:
         self._purity(tree)
         from lesr_torchrl.codegen.sandbox import compile_module
 
-        compile_module(self.code)
+        compile_module(self.code, line_map=self.line_map)
 
     # -- bindings ---------------------------------------------------------------
 
@@ -301,6 +332,23 @@ class _Checker:
                 "`np.ndarray(...)` is not available: it builds arrays over raw memory; "
                 "use np.zeros(shape) or np.array(values) (isinstance(x, np.ndarray) is fine)",
             )
+        elif isinstance(node, ast.Call):
+            self._uninitialised(node)
+        elif (
+            isinstance(node, ast.Subscript)
+            and isinstance(node.value, ast.Attribute)
+            and node.value.attr in ("r_", "c_")
+            and self._module_of(node.value.value) == "numpy"
+            and any(
+                isinstance(n, ast.Constant) and isinstance(n.value, (str, bytes))
+                for n in ast.walk(node.slice)
+            )
+        ):
+            raise self.reject(
+                node,
+                f"`np.{node.value.attr}[...]` with a string directive is not allowed (numpy "
+                "evaluates it, names included); use np.concatenate([...]) or np.stack([...])",
+            )
         elif isinstance(node, (ast.Global, ast.Nonlocal)):
             word = "global" if isinstance(node, ast.Global) else "nonlocal"
             raise self.reject(
@@ -318,6 +366,32 @@ class _Checker:
                 raise self.reject(
                     node.decorator_list[0],
                     f"decorators are not allowed (on `{node.name}`); write plain functions",
+                )
+
+    def _uninitialised(self, node: ast.Call) -> None:
+        """Calls that leave entries of their result unwritten (stale memory)."""
+        import numpy as np
+
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else None
+        numpy_call = isinstance(func, ast.Attribute) and self._module_of(func.value) == "numpy"
+        keywords = {kw.arg: kw.value for kw in node.keywords if kw.arg}
+        if numpy_call and name == "pad":
+            mode = keywords.get("mode", node.args[2] if len(node.args) > 2 else None)
+            if isinstance(mode, ast.Constant) and mode.value == "empty":
+                raise self.reject(
+                    node,
+                    "`np.pad(..., mode='empty')` leaves the padding uninitialised (stale "
+                    "memory, different on every call); use mode='constant' or mode='edge'",
+                )
+        if "where" in keywords and "out" not in keywords:
+            ufunc = numpy_call and isinstance(getattr(np, name or "", None), np.ufunc)
+            if ufunc or name in ("clip", "outer"):
+                raise self.reject(
+                    node,
+                    f"`{name}(..., where=...)` without `out=` leaves the entries where the "
+                    "condition is False uninitialised (stale memory); use "
+                    "np.where(cond, value, default) instead",
                 )
 
     def _import_from(self, node: ast.ImportFrom) -> None:
@@ -345,6 +419,8 @@ class _Checker:
 
     def _name(self, node: ast.Name) -> None:
         name = node.id
+        if id(node) in self.dunder_all:
+            return
         if name.startswith("__"):
             raise self.reject(node, f"the name `{name}` is not allowed (names starting with `__`)")
         why = _FORBIDDEN_NAMES.get(name)
@@ -487,6 +563,44 @@ class _Checker:
 
     # -- purity -----------------------------------------------------------------
 
+    @staticmethod
+    def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> dict[str, str]:
+        """Local names bound to a module-level value or part of one (``h = _H``),
+        each mapped to the module-level name."""
+        aliases: dict[str, str] = {}
+        changed = True
+        while changed:
+            changed = False
+            for n in nodes:
+                pairs: list[tuple[ast.AST, ast.AST]] = []
+                if isinstance(n, ast.Assign):
+                    pairs = [(t, n.value) for t in n.targets]
+                elif isinstance(n, (ast.For, ast.comprehension)):
+                    pairs = [(n.target, n.iter)]
+                elif isinstance(n, ast.NamedExpr):
+                    pairs = [(n.target, n.value)]
+                for target, value in pairs:
+                    root = _alias_root(value)
+                    if root is None or (root not in shared and root not in aliases):
+                        continue
+                    for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
+                        if name not in aliases and name != root:
+                            aliases[name] = aliases.get(root, root)
+                            changed = True
+        return aliases
+
+    def _positional_outs(self, call: ast.Call) -> list[ast.AST]:
+        """Arguments a numpy ufunc writes into (``np.add(a, b, out)``)."""
+        import numpy as np
+
+        func = call.func
+        if not (isinstance(func, ast.Attribute) and self._module_of(func.value) == "numpy"):
+            return []
+        ufunc = getattr(np, func.attr, None)
+        if not isinstance(ufunc, np.ufunc):
+            return []
+        return list(call.args[ufunc.nin :])
+
     def _purity(self, tree: ast.Module) -> None:
         module_vars = self.module_names - self.numpy_aliases - self.math_aliases
         if not module_vars:
@@ -499,6 +613,8 @@ class _Checker:
                 n.id for n in nodes if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
             }
             shared = module_vars - local
+            aliases = self._aliases_of(nodes, shared)
+            shared |= set(aliases)
             fname = getattr(fn, "name", "lambda")
             for n in nodes:
                 hits: list[str | None] = []
@@ -507,13 +623,26 @@ class _Checker:
                 if isinstance(n, ast.Call):
                     if isinstance(n.func, ast.Attribute) and n.func.attr in _MUTATORS:
                         hits.append(_root_name(n.func.value))
-                    hits += [_root_name(kw.value) for kw in n.keywords if kw.arg == "out"]
+                    for kw in n.keywords:
+                        if kw.arg == "out":
+                            outs = kw.value.elts if isinstance(kw.value, ast.Tuple) else [kw.value]
+                            hits += [_root_name(o) for o in outs]
+                    hits += [_root_name(a) for a in self._positional_outs(n)]
                 for hit in hits:
                     if hit is not None and hit in shared:
+                        via = f" (through `{hit}`)" if hit in aliases else ""
                         raise self.reject(
                             n,
-                            f"`{fname}` modifies the module-level variable `{hit}`. {_STATE_HINT}",
+                            f"`{fname}` modifies the module-level variable "
+                            f"`{aliases.get(hit, hit)}`{via}. {_STATE_HINT}",
                         )
+
+
+def _alias_root(node: ast.AST) -> str | None:
+    # `_H`, `_W[:3]`, `_D["k"]`: the same object (or a view of it); a call is a new one.
+    while isinstance(node, ast.Subscript):
+        node = node.value
+    return node.id if isinstance(node, ast.Name) else None
 
 
 def _root_name(node: ast.AST) -> str | None:
@@ -532,11 +661,35 @@ def _is_constant(node: ast.AST) -> bool:
     return False
 
 
-def static_check(code: str) -> None:
+def answer_line(line_map: tuple[int, ...] | None, lineno: int | None) -> int | None:
+    """Translate a line of the extracted code into the line of the answer it came from.
+
+    Args:
+        line_map: per code line, its 1-based line in the answer (0: a line the
+            extraction inserted), from :func:`~lesr_torchrl.codegen.extract.extract_code_lines`;
+            ``None`` when the code is the whole file.
+        lineno: 1-based line in the code.
+
+    Returns:
+        The answer's line (``lineno`` itself when it cannot be translated).
+
+    Examples:
+        >>> answer_line((4, 5, 0, 9), 2), answer_line(None, 2), answer_line((4,), 7)
+        (5, 2, 7)
+    """
+    if line_map and lineno is not None and 1 <= lineno <= len(line_map) and line_map[lineno - 1]:
+        return line_map[lineno - 1]
+    return lineno
+
+
+def static_check(code: str, *, line_map: tuple[int, ...] | None = None) -> None:
     """Check generated code without running it.
 
     Args:
         code: the module source (from :func:`extract_code`).
+        line_map: where each code line sits in the answer
+            (:func:`~lesr_torchrl.codegen.extract.extract_code_lines`): reasons then
+            name the answer's lines, as the author sees them.
 
     Raises:
         CodeRejected: ``stage="static"``; ``reason`` names and quotes the line and says
@@ -552,4 +705,4 @@ def static_check(code: str) -> None:
         ...     print(err.reason)
         line 1 (`import os`): `import os` is not allowed: only numpy and math may be imported, and the functions may only compute from their argument
     """
-    _Checker(code).run()
+    _Checker(code, line_map).run()
