@@ -315,8 +315,8 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
     statuses = {}
     for k in range(5):
         d = run_dir / "iter_0" / f"cand_{k}"
-        code = (d / "code.py").read_text()
-        name = next(n for n in answers if _pair(n) in answers[n] and code.strip() in _pair(n))
+        response = (d / "response.md").read_text()
+        name = next(n for n in answers if _pair(n) in response)
         statuses[name] = CandidateResult.from_json((d / "result.json").read_text())
     assert statuses["sound"].status == "ok" and statuses["sound"].steps == 600
     assert statuses["hang"].status == "timeout" and "per-call limit" in statuses["hang"].error
@@ -324,9 +324,8 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
     assert statuses["markup"].status == "failed" and "[/bold]" in statuses["markup"].error
     assert statuses["memory"].status == "failed" and "memory" in statuses["memory"].error
     best = json.loads((run_dir / "best" / "summary.json").read_text())
-    assert best["found"] and (
-        run_dir / "iter_0" / f"cand_{best['sample']}" / "code.py"
-    ).read_text().strip() in _pair("sound")
+    best_dir = run_dir / "iter_0" / f"cand_{best['sample']}"
+    assert best["found"] and _pair("sound") in (best_dir / "response.md").read_text()
     summary = json.loads((run_dir / "final" / "summary.json").read_text())
     assert summary["best"]["statuses"] == ["ok"] and summary["baseline"]["statuses"] == ["ok"]
 

@@ -86,20 +86,19 @@ def call_limit_s(code: CheckedCode | None, limit_s: float | None = None) -> floa
 
     Examples:
         >>> from lesr_torchrl.codegen.types import CheckedCode
-        >>> c = CheckedCode("", "t", 2, 3, 1, False, revise_state_us=50.0, intrinsic_reward_us=9.0)
+        >>> c = CheckedCode("", "t", 2, 3, 1, False, max_call_s=0.004)
         >>> call_limit_s(c), call_limit_s(c, 0.5), call_limit_s(c, float("inf"))
-        (1.0, 0.5, None)
+        (4.0, 0.5, None)
     """
     if limit_s is not None:
         limit_s = float(limit_s)
         return None if limit_s <= 0 or limit_s == float("inf") else limit_s
     if code is None:
         return None
-    worst_us = max(
-        float(getattr(code, "revise_state_max_us", 0.0) or code.revise_state_us or 0.0),
-        float(getattr(code, "intrinsic_reward_max_us", 0.0) or code.intrinsic_reward_us or 0.0),
-    )
-    return max(MIN_CALL_LIMIT_S, CALL_LIMIT_FACTOR * worst_us * 1e-6)
+    # max_call_s: the slowest single call the checker measured (its medians for code
+    # checked before that field existed).
+    worst_s = float(code.max_call_s) or max(code.revise_state_us, code.intrinsic_reward_us) * 1e-6
+    return max(MIN_CALL_LIMIT_S, CALL_LIMIT_FACTOR * worst_s)
 
 
 def lesr_transforms(
