@@ -74,6 +74,35 @@ class TaskFailure:
     error: str
     exitcode: int | None = None
 
+    def to_result(self, task: str, config: dict[str, Any], curve: Sequence[tuple[int, float]] = ()):
+        """The result record of the training that ended so: status ``timeout`` for a
+        wall-clock limit or a silent worker, else ``failed``; ``curve`` (the points the
+        worker reported before it ended) kept, and the score taken from it as
+        :func:`~lesr_torchrl.train.train` would.
+
+        Examples:
+            >>> r = TaskFailure("hung", "hung: no progress").to_result("Swimmer-v5", {}, [(5, 2.0)])
+            >>> r.status, r.steps, r.score
+            ('timeout', 5, 2.0)
+        """
+        from lesr_torchrl.results import CandidateResult
+
+        curve = [(int(step), float(score)) for step, score in curve]
+        result = CandidateResult(
+            task=task,
+            algo=str(config.get("algo", "")),
+            seed=int(config.get("seed", 0) or 0),
+            status="timeout" if self.kind in ("timeout", "hung") else "failed",
+            error=self.error,
+            eval_curve=curve,
+            steps=curve[-1][0] if curve else 0,
+            config=dict(config),
+        )
+        if curve:
+            last = [score for _, score in curve][-int(config.get("score_last", 5)) :]
+            result.score = sum(last) / len(last)
+        return result
+
 
 class InlineExecutor:
     """Runs every call in the current process, one after the other (debugging).
@@ -173,14 +202,6 @@ def _signal_name(code: int | None) -> str:
         return f"signal {-code} ({signal.Signals(-code).name})"
     except ValueError:
         return f"signal {-code}"
-
-
-def _rss_mb(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/statm", "rb") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):
-        return 0.0
 
 
 # What the fork server imports once, so that each worker starts with torch and the
@@ -367,7 +388,9 @@ class LocalExecutor:
                 "--heartbeat-timeout if a step of this task can take that long",
             )
         if self.memory_mb is not None:
-            rss = _rss_mb(r.process.pid)
+            from lesr_torchrl.watchdog import current_rss_mb
+
+            rss = current_rss_mb(r.process.pid)
             if rss > self.memory_mb:
                 return self._stop(
                     r,

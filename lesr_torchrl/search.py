@@ -475,19 +475,24 @@ def run_search(config: SearchConfig, *, on_progress: ProgressHook | None = None)
         >>> (run_dir / "final" / "summary.json").exists()  # doctest: +SKIP
         True
     """
+    if config.llm is None:
+        from lesr_torchrl.llm import default_llm_spec
+
+        config = dataclasses.replace(config, llm=default_llm_spec())
     # Before the run directory exists: a typo, a missing key or SDK leaves nothing behind.
     _validate(config)
     _check_llm(config)
+    if config.llm == "offline":
+        _log.info(
+            "the offline proposer writes the code: no LLM is used (set ANTHROPIC_API_KEY "
+            "or pass --llm for one)"
+        )
     run_dir = _new_run_dir(config)
     meta = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "argv": sys.argv,
     }
     config_dict = config.to_dict()
-    if config_dict["llm"] is None:
-        from lesr_torchrl.llm import default_llm_spec
-
-        config_dict["llm"] = default_llm_spec()
     config_dict["out"] = str(run_dir)
     # Absolute, so that a resume from another directory finds them.
     config_dict["task_files"] = [str(Path(p).resolve()) for p in config.task_files]
@@ -676,8 +681,7 @@ class _Search:
         from lesr_torchrl.tasks import get_task
 
         self.run_dir = run_dir
-        self.config = config
-        _validate(config)
+        self.config = config  # validated by run_search / resume
         self.task = get_task(config.task)
         self.K, self.I = config.effective_counts()
         self.hook = hook
@@ -981,22 +985,8 @@ class _Search:
     ) -> CandidateResult:
         if isinstance(outcome, TaskFailure):
             # The worker ended without a record: keep the curve it reported.
-            cfg = payload["config"]
-            curve = list(curve or [])
-            result = CandidateResult(
-                task=self.task.id,
-                algo=str(cfg.get("algo", self.config.algo)),
-                seed=int(cfg.get("seed", 0)),
-                status="timeout" if outcome.kind in ("timeout", "hung") else "failed",
-                error=outcome.error,
-                eval_curve=curve,
-                steps=curve[-1][0] if curve else 0,
-                config=cfg,
-            )
-            if curve:
-                last = [v for _, v in curve][-int(cfg.get("score_last", 5)) :]
-                result.score = sum(last) / len(last)
-            return result
+            config = {"algo": self.config.algo, **payload["config"]}
+            return outcome.to_result(self.task.id, config, curve or ())
         return CandidateResult.from_dict(outcome)
 
     def _train_iteration(self, it: int, slots: list[_Slot], view) -> list[dict[str, Any]]:

@@ -438,6 +438,7 @@ class _Run:
         self.start, self.progress_fn, self.on_eval = start, progress, on_eval
         self.env = self.eval_env = self.collector = self.monitor = self.logger = None
         self.parts = None
+        self.callers = []  # the candidate functions' callers (bounds, counts)
         self.frames = 0
         self.last_score = float("nan")
         self.train_ext: list[float] = []
@@ -451,7 +452,7 @@ class _Run:
         import numpy as np
         import torch
 
-        from lesr_torchrl.transforms import make_env, policy_key
+        from lesr_torchrl.transforms import function_callers, make_env, policy_key
 
         cfg = self.cfg
         torch.manual_seed(cfg.seed)
@@ -464,6 +465,7 @@ class _Run:
         self.eval_env = make_env(
             self.task, self.code, seed=cfg.seed + cfg.eval_seed_offset, **kwargs
         )
+        self.callers = function_callers(self.env)
         self.key = policy_key(cfg.mode)
         obs_dim = self.env.observation_spec[self.key].shape[-1]
         action_spec = self.env.action_spec
@@ -714,9 +716,7 @@ class _Run:
 
     def _check_bounds(self) -> None:
         """Stop with status invalid once too many states needed a replaced value."""
-        from lesr_torchrl.transforms.factory import _callers
-
-        for caller in _callers(self.env):
+        for caller in self.callers:
             if caller.states < _BAD_FRACTION_MIN_STATES:
                 continue
             fraction = caller.bad_fraction()
@@ -768,21 +768,19 @@ class _Run:
             )
         counts: dict[str, int] = {}
         if self.env is not None:
-            from lesr_torchrl.transforms.factory import _callers, nonfinite_counts
+            from lesr_torchrl.transforms import nonfinite_counts
 
             counts.update(nonfinite_counts(self.env))
-            callers = _callers(self.env)
-            if callers:
-                # The run-time bounds this run applied, and how often they bit.
-                stats["bounds"] = {
-                    "call_limit_s": callers[0].call_limit_s,
-                    "reward_bound": max(c.bound for c in callers if c.out_dim is None)
-                    if any(c.out_dim is None for c in callers)
-                    else None,
-                    "max_bad_fraction": self.cfg.max_bad_fraction,
-                    "bad_fraction": {c.name: c.bad_fraction() for c in callers},
-                    "states": {c.name: c.states for c in callers},
-                }
+        if self.callers:
+            # The run-time bounds this run applied, and how often they bit.
+            reward_bounds = [c.bound for c in self.callers if c.out_dim is None]
+            stats["bounds"] = {
+                "call_limit_s": self.callers[0].call_limit_s,
+                "reward_bound": reward_bounds[0] if reward_bounds else None,
+                "max_bad_fraction": self.cfg.max_bad_fraction,
+                "bad_fraction": {c.name: c.bad_fraction() for c in self.callers},
+                "states": {c.name: c.states for c in self.callers},
+            }
         counts["loss"] = self.nonfinite_losses
         r.nonfinite_counts = counts
         if self.monitor is not None:

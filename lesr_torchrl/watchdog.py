@@ -63,15 +63,16 @@ class MemoryLimitExceeded(BaseException):  # noqa: N818
     """Raised in the thread that set a memory limit its process has passed."""
 
 
-def current_rss_mb() -> float:
-    """Resident memory of this process in MiB (Linux ``/proc``; 0 where unknown).
+def current_rss_mb(pid: int | str = "self") -> float:
+    """Resident memory of a process (this one by default) in MiB (Linux ``/proc``; 0
+    where unknown).
 
     Examples:
-        >>> current_rss_mb() > 0
-        True
+        >>> current_rss_mb() > 0, current_rss_mb(2**30)
+        (True, 0.0)
     """
     try:
-        with open("/proc/self/statm", "rb") as f:
+        with open(f"/proc/{pid}/statm", "rb") as f:
             pages = int(f.read().split()[1])
     except (OSError, ValueError, IndexError):
         return 0.0

@@ -275,8 +275,10 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 # The options --resume accepts besides the directory (the LLM may change on resume).
-_RESUME_OPTIONS = {"resume", "llm", "model", "base_url", "max_llm_tokens", "func", "command"}
-_RESUME_OPTIONS |= {"verbose", "_defaults"}
+_RESUME_OPTIONS = {
+    *("resume", "llm", "model", "base_url", "max_llm_tokens"),
+    *("func", "command", "verbose", "_defaults"),  # argparse's own
+}
 
 
 def _llm_options(args: argparse.Namespace) -> dict:
@@ -380,16 +382,7 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             run_dir = resume(args.resume, llm=args.llm, llm_options=_llm_options(args) or None)
         else:
-            from lesr_torchrl.search import _validate
-
             config = config_from_args(args)
-            _validate(config)  # a typo fails on one line before the notice below
-            if (config.llm or _default_llm()) == "offline":
-                say(
-                    "lesr run: the offline proposer writes the code (no LLM is used; set "
-                    "ANTHROPIC_API_KEY or pass --llm for one)",
-                    style="yellow",
-                )
             run_dir = run_search(config)
     except (ValueError, FileExistsError, FileNotFoundError, KeyError) as err:
         say(f"lesr run: {err.args[0] if isinstance(err, KeyError) and err.args else err}")
@@ -418,9 +411,3 @@ def run(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
-
-
-def _default_llm() -> str:
-    from lesr_torchrl.llm import default_llm_spec
-
-    return default_llm_spec()

@@ -304,7 +304,7 @@ def run(args: argparse.Namespace) -> int:
         for index, outcome in executor.map(run_candidate, jobs, on_progress=progress):
             cfg = configs[index]
             if isinstance(outcome, TaskFailure):
-                result = _failed_result(task.id, cfg, outcome, curves[index])
+                result = outcome.to_result(task.id, dataclasses.asdict(cfg), curves[index])
             else:
                 result = CandidateResult.from_dict(outcome)
             save_result(result, out / f"seed_{cfg.seed}")
@@ -352,24 +352,3 @@ def _flag_message(message: str) -> str:
     if not m:
         return message
     return f"--{m.group(1).replace('_', '-')} {m.group(2)}: {m.group(3)}"
-
-
-def _failed_result(task_id: str, cfg, failure, curve: list[tuple[int, float]]):
-    """The record of a seed whose process ended without one: the curve it reported."""
-    from lesr_torchrl.results import CandidateResult
-
-    status = "timeout" if failure.kind in ("timeout", "hung") else "failed"
-    result = CandidateResult(
-        task=task_id,
-        algo=cfg.algo,
-        seed=cfg.seed,
-        status=status,
-        error=failure.error,
-        eval_curve=list(curve),
-        steps=curve[-1][0] if curve else 0,
-        config=dataclasses.asdict(cfg),
-    )
-    if curve:
-        last = [s for _, s in curve][-cfg.score_last :]
-        result.score = sum(last) / len(last)
-    return result

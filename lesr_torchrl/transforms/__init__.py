@@ -17,8 +17,8 @@ from lesr_torchrl.transforms._functions import CandidateFunctionError, Candidate
 from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.factory import (
     MODES,
-    bad_value_fraction,
     call_limit_s,
+    function_callers,
     lesr_transforms,
     make_base_env,
     make_env,
@@ -38,8 +38,8 @@ __all__ = [
     "LesrTransform",
     "SourceState",
     "StateRepresentation",
-    "bad_value_fraction",
     "call_limit_s",
+    "function_callers",
     "lesr_transforms",
     "make_base_env",
     "make_env",

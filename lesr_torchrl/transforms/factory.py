@@ -38,8 +38,8 @@ from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
 __all__ = [
     "MODES",
-    "bad_value_fraction",
     "call_limit_s",
+    "function_callers",
     "lesr_transforms",
     "make_base_env",
     "make_env",
@@ -416,43 +416,37 @@ def make_env(
     return env
 
 
-def bad_value_fraction(env: EnvBase | Transform) -> dict[str, float]:
-    """The share of states on which each candidate function's output needed a
-    replacement (non-finite, or a reward beyond the bound), over the env's chains.
+def _transforms(obj: Any):
+    """Every transform of an env's chains: through ``Compose``, ``TransformedEnv`` and
+    the sub-envs of a ``SerialEnv`` (a ``ParallelEnv``'s workers are not reached)."""
+    if isinstance(obj, Compose):
+        for t in obj:
+            yield from _transforms(t)
+    elif isinstance(obj, Transform):
+        yield obj
+    elif isinstance(obj, TransformedEnv):
+        yield from _transforms(obj.transform)
+        yield from _transforms(obj.base_env)
+    elif isinstance(obj, SerialEnv):
+        for sub in getattr(obj, "_envs", None) or ():
+            yield from _transforms(sub)
+
+
+def function_callers(env: EnvBase | Transform) -> list[Any]:
+    """The :class:`~lesr_torchrl.transforms._functions.FunctionCaller` of each candidate
+    function in an env's chains: their counts of replaced values and the bounds they
+    apply.
 
     Examples:
-        >>> bad_value_fraction(make_env("Swimmer-v5", mode="baseline"))
-        {}
+        >>> function_callers(make_env("Swimmer-v5", mode="baseline"))
+        []
     """
-    states: dict[str, int] = {}
-    bad: dict[str, int] = {}
-    for caller in _callers(env):
-        states[caller.name] = states.get(caller.name, 0) + caller.states
-        bad[caller.name] = bad.get(caller.name, 0) + caller.bad_states
-    return {name: bad[name] / n if n else 0.0 for name, n in states.items()}
-
-
-def _callers(obj: Any) -> list[Any]:
-    """The candidates' :class:`FunctionCaller` objects in an env or chain."""
     found: list[Any] = []
-
-    def walk(o: Any) -> None:
-        if isinstance(o, Compose):
-            for t in o:
-                walk(t)
-        elif isinstance(o, LesrTransform):
-            found.extend(c for c in (o._rs, o._ir) if c is not None)
-        elif isinstance(o, StateRepresentation | IntrinsicReward):
-            if o._caller is not None:
-                found.append(o._caller)
-        elif isinstance(o, TransformedEnv):
-            walk(o.transform)
-            walk(o.base_env)
-        elif isinstance(o, SerialEnv):
-            for e in getattr(o, "_envs", ()):
-                walk(e)
-
-    walk(obj)
+    for t in _transforms(env):
+        if isinstance(t, LesrTransform):
+            found.extend(c for c in (t._rs, t._ir) if c is not None)
+        elif isinstance(t, StateRepresentation | IntrinsicReward) and t._caller is not None:
+            found.append(t._caller)
     return found
 
 
@@ -472,24 +466,8 @@ def nonfinite_counts(env: EnvBase | Transform) -> dict[str, int]:
         {}
     """
     total: dict[str, int] = {}
-
-    def add(counts: dict[str, int]) -> None:
-        for key, value in counts.items():
-            total[key] = total.get(key, 0) + value
-
-    def walk(obj: Any) -> None:
-        if isinstance(obj, Compose):
-            for t in obj:
-                walk(t)
-        elif isinstance(obj, Transform):
-            if hasattr(obj, "nonfinite_counts"):
-                add(obj.nonfinite_counts())
-        elif isinstance(obj, TransformedEnv):
-            walk(obj.transform)
-            walk(obj.base_env)
-        elif isinstance(obj, SerialEnv):
-            for sub in getattr(obj, "_envs", []) or []:
-                walk(sub)
-
-    walk(env)
+    for t in _transforms(env):
+        if hasattr(t, "nonfinite_counts"):
+            for key, value in t.nonfinite_counts().items():
+                total[key] = total.get(key, 0) + value
     return total
