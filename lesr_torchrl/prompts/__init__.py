@@ -1,4 +1,5 @@
-"""The paper's three prompt templates and the builders that fill them.
+"""The prompt templates (the paper's three, and the variants and follow-ups built on them)
+and the builders that fill them.
 
 Examples:
     >>> from lesr_torchrl.prompts import initial_prompt
