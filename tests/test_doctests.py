@@ -32,6 +32,18 @@ WITH_EXAMPLES = {
 }
 
 
+@pytest.fixture(autouse=True)
+def _task_registry_kept():
+    """Examples register tasks of their own (``MyPendulumFile``); the tests after these
+    see the registry as it was."""
+    from lesr_torchrl.tasks import registry
+
+    saved = dict(registry._REGISTRY)
+    yield
+    registry._REGISTRY.clear()
+    registry._REGISTRY.update(saved)
+
+
 @pytest.mark.parametrize("name", MODULES)
 def test_examples(name):
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
