@@ -452,7 +452,7 @@ class _Run:
         import numpy as np
         import torch
 
-        from lesr_torchrl.transforms import function_callers, make_env, policy_key
+        from lesr_torchrl.transforms import function_callers, make_env, make_eval_env, policy_key
 
         cfg = self.cfg
         torch.manual_seed(cfg.seed)
@@ -462,8 +462,9 @@ class _Run:
             mode=cfg.mode, intrinsic_weight=cfg.intrinsic_weight, call_limit=cfg.call_limit_s
         )
         self.env = make_env(self.task, self.code, seed=cfg.seed, **kwargs)
-        self.eval_env = make_env(
-            self.task, self.code, seed=cfg.seed + cfg.eval_seed_offset, **kwargs
+        # The evaluation's episodes are played side by side (one policy call per step).
+        self.eval_env = make_eval_env(
+            self.task, self.code, episodes=min(cfg.eval_episodes, EVAL_BATCH), **kwargs
         )
         self.callers = function_callers(self.env)
         self.key = policy_key(cfg.mode)
@@ -690,15 +691,23 @@ class _Run:
         import torch
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+        from lesr_torchrl.transforms.episodes import play_episodes
+
         cfg = self.cfg
         scores, ext_returns, int_returns = [], [], []
         policy, env = self.parts.actor, self.eval_env
         success = self.task.metric == "success"
         # Fujimoto's eval_policy builds a fresh env seeded seed + 100 for every
         # evaluation: each evaluation plays the same start states.
-        env.set_seed(cfg.seed + cfg.eval_seed_offset)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            episodes = _play_episodes(env, policy, cfg.eval_episodes, success, ping=self._report)
+            episodes = play_episodes(
+                env,
+                policy,
+                cfg.eval_episodes,
+                success,
+                seed=cfg.seed + cfg.eval_seed_offset,
+                ping=self._report,
+            )
             for ext, intr, hit in episodes:
                 ext_returns.append(ext)
                 int_returns.append(intr)
@@ -801,49 +810,9 @@ class _Run:
                 env.close()
 
 
-# An evaluation episode's step cap (every registered task has a time limit far below).
-_EVAL_MAX_STEPS = 100_000
-
-
-# Evaluation steps between two progress reports (a heartbeat for the executor).
-_EVAL_PING_STEPS = 500
-
-
-def _play_episodes(
-    env, policy, episodes: int, success: bool, ping: Callable[[], None] | None = None
-) -> list[tuple[float, float, float]]:
-    """``(extrinsic return, intrinsic return, success)`` of ``episodes`` episodes played
-    one after the other from a reset, ``policy`` writing ``"action"`` in place.
-
-    The same episodes (and start states) as one ``env.rollout(...,
-    break_when_any_done=True)`` per episode: the env is reset once, then
-    ``step_and_maybe_reset`` starts each next episode where the last one ended.
-    Nothing is stored or stacked, which takes ~25% off an evaluation step.
-    ``success`` is the episode's maximum of ``("next", "success")`` (0 without it).
-    ``ping`` is called every ``_EVAL_PING_STEPS`` steps (progress, a heartbeat).
-    """
-    out: list[tuple[float, float, float]] = []
-    td = env.reset()
-    steps = 0
-    for _ in range(episodes):
-        ext = intr = hit = 0.0
-        for _ in range(_EVAL_MAX_STEPS):
-            steps += 1
-            if ping is not None and steps % _EVAL_PING_STEPS == 0:
-                ping()
-            policy(td)
-            step, td = env.step_and_maybe_reset(td)
-            nxt = step.get("next")
-            ext += float(nxt.get("extrinsic_reward").sum())
-            intr += float(nxt.get("intrinsic_reward").sum())
-            if success:
-                hit = max(hit, float(nxt.get("success").max()))
-            if bool(nxt.get("done").any()):
-                break
-        else:  # no episode end within the cap: the next one starts afresh
-            td = env.reset()
-        out.append((ext, intr, hit))
-    return out
+# Sub-envs of the evaluation env: the episodes of one evaluation are played in
+# batches of at most this many.
+EVAL_BATCH = 10
 
 
 def _batch_frames(cfg: TrainConfig) -> int:

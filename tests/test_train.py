@@ -185,6 +185,8 @@ class ChainEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        if seed is not None:  # seeded: the episode stream starts again (as gymnasium's)
+            self.episode = -1
         self.episode += 1
         self.pos = 0
         return self._obs(), {"reached": False}
@@ -373,15 +375,17 @@ def test_collector_acts_with_the_parameters_the_optimizer_trains():
 
 @pytest.mark.parametrize("task_id", [SWIMMER, "ChainSuccess"])
 def test_evaluation_plays_the_episodes_rollout_plays(task_id):
-    """_play_episodes sums what one env.rollout per episode returns, episode by episode
-    (same start states after the same seed), with a pair (intrinsic reward) and on a
-    success-rate task."""
+    """The sequential reference of the evaluation sums what one env.rollout per episode
+    returns, episode by episode (same start states after the same seed), with a pair
+    (intrinsic reward) and on a success-rate task; the batched evaluation train() plays
+    gives the same episodes (tests/test_episodes.py: exactly, for a batch-invariant
+    policy)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from lesr_torchrl.objectives import make_td3
     from lesr_torchrl.tasks import get_task
-    from lesr_torchrl.train import _play_episodes
-    from lesr_torchrl.transforms import make_env, policy_key
+    from lesr_torchrl.transforms import make_env, make_eval_env, policy_key
+    from lesr_torchrl.transforms.episodes import play_episodes, play_episodes_sequential
 
     task = get_task(task_id)
     code = check_code(PAIR, task).checked if task_id == SWIMMER else None
@@ -394,8 +398,9 @@ def test_evaluation_plays_the_episodes_rollout_plays(task_id):
                      hidden=(8,)).actor  # fmt: skip
     success = task.metric == "success"
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        env.set_seed(3)
-        played = _play_episodes(env, actor, 3, success)
+        played = play_episodes_sequential(env, actor, 3, success, seed=3)
+        batch = make_eval_env(task, code, mode=mode, episodes=2)
+        batched = play_episodes(batch, actor, 3, success, seed=3)
         env2.set_seed(3)
         expected = []
         for _ in range(3):
@@ -409,6 +414,7 @@ def test_evaluation_plays_the_episodes_rollout_plays(task_id):
             )
     flat = [v for row in played for v in row]
     assert flat == pytest.approx([v for row in expected for v in row], rel=1e-5, abs=1e-6)
+    assert [v for row in batched for v in row] == pytest.approx(flat, rel=1e-4, abs=1e-5)
     assert len({round(e, 4) for e, _, _ in expected}) > 1 or success  # distinct episodes
     if code is not None:
         assert all(i != 0.0 for _, i, _ in played)

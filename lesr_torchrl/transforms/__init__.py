@@ -22,6 +22,7 @@ from lesr_torchrl.transforms.factory import (
     lesr_transforms,
     make_base_env,
     make_env,
+    make_eval_env,
     nonfinite_counts,
     policy_key,
 )
@@ -43,6 +44,7 @@ __all__ = [
     "lesr_transforms",
     "make_base_env",
     "make_env",
+    "make_eval_env",
     "nonfinite_counts",
     "policy_key",
 ]

@@ -397,6 +397,27 @@ class LesrEnv(TransformedEnv):
             if value.shape != full:
                 data.set(key, value.reshape(full))
 
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """``EnvBase.rand_action``, the random phase's action: for a single action entry
+        the same draw of its spec's ``rand`` written straight into ``tensordict``
+        (``Composite.rand`` builds a ``TensorDict`` through ``from_dict`` on every call,
+        which costs more than the env step it feeds)."""
+        if tensordict is None or not self.batch_locked:
+            return super().rand_action(tensordict)
+        spec = self.input_spec["full_action_spec"]
+        plan = self.__dict__.get("_lesr_rand_plan")
+        if plan is None or plan[0] is not spec:
+            keys = list(spec.keys())
+            leaf = spec[keys[0]] if len(keys) == 1 else None
+            lean = leaf is not None and not isinstance(leaf, Composite) and isinstance(keys[0], str)
+            plan = (spec, keys[0] if lean else None, leaf if lean else None)
+            self.__dict__["_lesr_rand_plan"] = plan
+        _, key, leaf = plan
+        if key is None or tensordict.batch_size != self.batch_size:
+            return super().rand_action(tensordict)
+        _setter(tensordict)(key, leaf.rand(torch.Size([])))
+        return tensordict
+
     @property
     def device(self) -> torch.device | None:
         # Read once per output spec (the rollout asks every step); a transform that

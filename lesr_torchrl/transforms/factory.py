@@ -33,6 +33,7 @@ from torchrl.envs.transforms import Compose, Transform
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
 from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
+from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
@@ -43,6 +44,7 @@ __all__ = [
     "lesr_transforms",
     "make_base_env",
     "make_env",
+    "make_eval_env",
     "nonfinite_counts",
     "policy_key",
 ]
@@ -258,6 +260,8 @@ def _computes_task_reward(task: Task, env: EnvBase) -> bool:
     """Whether the env under the transforms is known to return ``task.reward``."""
     while isinstance(env, TransformedEnv):
         env = env.base_env
+    if isinstance(env, EpisodeBatch):
+        return all(_computes_task_reward(task, sub) for sub in env.envs)
     if isinstance(env, SerialEnv | ParallelEnv):
         makers = env.create_env_fn
         makers = makers if isinstance(makers, list | tuple) else [makers]
@@ -304,11 +308,10 @@ class _SuccessReader(BaseInfoDictReader):
 def _make_base(task: Task, device: str) -> EnvBase:
     # Module-level so that ParallelEnv can pickle it into spawned workers: the workers
     # only build the raw env; the candidate's functions stay in this process.
-    from torchrl.envs import GymWrapper
-
     from lesr_torchrl.tasks import make_gym_env
+    from lesr_torchrl.transforms._internals import LeanGymWrapper
 
-    base = GymWrapper(make_gym_env(task), device=device)
+    base = LeanGymWrapper(make_gym_env(task), device=device)
     if task.success is not None:
         base.set_info_dict_reader(_SuccessReader())
     return base
@@ -414,6 +417,45 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def make_eval_env(
+    task: Task | str,
+    code: CheckedCode | None = None,
+    *,
+    episodes: int,
+    mode: str = "lesr",
+    intrinsic_weight: float | None = None,
+    device: str = "cpu",
+    call_limit: float | None = None,
+) -> TransformedEnv:
+    """The env an evaluation plays its episodes in: the LESR chain on an
+    :class:`~lesr_torchrl.transforms.episodes.EpisodeBatch` of ``episodes`` copies of
+    the task's base env, for :func:`~lesr_torchrl.transforms.episodes.play_episodes`.
+
+    Args:
+        task: a task or its registry id.
+        code: the validated pair (``None`` for the baseline).
+        episodes: episodes played side by side (sub-envs).
+        mode: one of :data:`MODES`.
+        intrinsic_weight: ``w``; defaults to the task's.
+        device: the torch device of the env's tensors.
+        call_limit: per-call time limit of the functions (see :func:`lesr_transforms`).
+
+    Examples:
+        >>> env = make_eval_env("Swimmer-v5", episodes=4, mode="baseline")
+        >>> env.batch_size
+        torch.Size([4])
+    """
+    if isinstance(task, str):
+        from lesr_torchrl.tasks import get_task
+
+        task = get_task(task)
+    _check_mode(mode)
+    chain = lesr_transforms(
+        task, code, mode=mode, intrinsic_weight=intrinsic_weight, call_limit=call_limit
+    )
+    return LesrEnv(EpisodeBatch(functools.partial(_make_base, task, device), episodes), chain)
 
 
 def _transforms(obj: Any):
