@@ -20,7 +20,8 @@ from lesr_torchrl.codegen import (
     source_states,
     static_check,
 )
-from lesr_torchrl.codegen.sandbox import NUMPY_PROXY, _guarded_getattr, exec_module
+from lesr_torchrl.codegen.proxies import NUMPY_PROXY
+from lesr_torchrl.codegen.sandbox import _guarded_getattr, exec_module
 from lesr_torchrl.tasks import get_task
 
 __all__: list[str] = []

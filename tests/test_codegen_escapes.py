@@ -18,13 +18,8 @@ import numpy as np
 import pytest
 
 from lesr_torchrl.codegen import CodeRejected, load_pair, static_check
-from lesr_torchrl.codegen.sandbox import (
-    MATH_PROXY,
-    NUMPY_PROXY,
-    _guarded_import,
-    _guarded_write,
-    exec_module,
-)
+from lesr_torchrl.codegen.proxies import MATH_PROXY, NUMPY_PROXY, guarded_import
+from lesr_torchrl.codegen.sandbox import _guarded_write, exec_module
 
 __all__: list[str] = []
 
@@ -661,14 +656,14 @@ def test_proxies_hand_out_nothing_natively_and_cannot_be_modified():
 
 def test_numpy_internal_imports_work_but_return_nothing_real():
     # numpy's C code imports through the calling frame's builtins with a list fromlist.
-    got = _guarded_import("numpy.lib", None, None, [], 0)
+    got = guarded_import("numpy.lib", None, None, [], 0)
     assert got is not np.lib and got is not np
     with pytest.raises(AttributeError):
         got.format  # noqa: B018
     with pytest.raises(ImportError):
-        _guarded_import("numpy.lib", None, None, ("format",), 0)
+        guarded_import("numpy.lib", None, None, ("format",), 0)
     with pytest.raises(ImportError):  # not numpy's and not loaded: never imported
-        _guarded_import("antigravity", None, None, [], 0)
+        guarded_import("antigravity", None, None, [], 0)
     # ndarray.mean/std and array printing import numpy modules lazily through it.
     out = _run(_f("a = np.arange(6.0).reshape(2, 3)", "return a.mean(), a.std(), repr(a)"))
     assert out[0] == 2.5 and out[2].startswith("array(")

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from lesr_torchrl.codegen import CodeRejected, check_answer, check_code, extract_code, static_check
+from lesr_torchrl.codegen.convert import as_reward, as_vector
 from lesr_torchrl.codegen.extract import MAX_ANSWER_CHARS, extract_code_lines
-from lesr_torchrl.codegen.sandbox import as_reward, as_vector, exec_module, load_pair
+from lesr_torchrl.codegen.sandbox import exec_module, load_pair
 
 __all__: list[str] = []
 

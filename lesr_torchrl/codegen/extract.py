@@ -30,6 +30,7 @@ import bisect
 import builtins
 import re
 
+from lesr_torchrl.codegen.policy import REQUIRED_FUNCTIONS
 from lesr_torchrl.codegen.types import CodeRejected
 
 __all__ = ["MAX_ANSWER_CHARS", "extract_code", "extract_code_lines"]
@@ -41,7 +42,6 @@ _CODE_START = re.compile(
     r"^(import \w|from [\w.]+ import |def \w|@\w|[A-Za-z_]\w*(\s*,\s*[A-Za-z_]\w*)*\s*=[^=]|#)"
 )
 _MAX_SHRINK = 10  # trailing lines dropped to make a run of code lines parse
-_REQUIRED = ("revise_state", "intrinsic_reward")
 _NO_CODE = (
     "the answer contains no Python code defining `revise_state` and `intrinsic_reward`; "
     "answer with one ```python block that defines `revise_state(s)` (returning s followed "
@@ -134,7 +134,7 @@ def _shrink_to_parse(block: _Block) -> _Block:
         tree = _parse(kept)
         if tree is None:
             continue
-        lost = [n for n in _REQUIRED if f"def {n}" in text and n not in _defined(tree)]
+        lost = [n for n in REQUIRED_FUNCTIONS if f"def {n}" in text and n not in _defined(tree)]
         return block if lost else (kept, numbers[:end])
     return block
 
@@ -304,7 +304,7 @@ def extract_code_lines(answer: str) -> tuple[str, tuple[int, ...]]:
             return code_like[-1]
         raise CodeRejected(_NO_CODE, "extract")
 
-    complete = [i for i, (_, t) in enumerate(good) if set(_REQUIRED) <= _defined(t)]
+    complete = [i for i, (_, t) in enumerate(good) if set(REQUIRED_FUNCTIONS) <= _defined(t)]
     if complete:
         k = complete[-1]
         block, tree = good[k]

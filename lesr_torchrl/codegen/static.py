@@ -13,7 +13,7 @@ the reason goes back to the LLM verbatim. What is refused:
   (unless the code binds the name itself) with their own reasons, every name
   starting with ``__``, and any other name the code neither defines nor finds in the
   loader's namespace (``bytearray``, ``bytes``, ``hash``: the allowlist is
-  :data:`~lesr_torchrl.codegen.sandbox.AVAILABLE_NAMES`);
+  :data:`~lesr_torchrl.codegen.policy.AVAILABLE_NAMES`);
 * attribute names starting with ``_`` (``().__class__.__subclasses__()`` and its
   relatives), ``format``/``format_map`` (``"{0.__class__}".format(x)``), frame,
   generator and traceback attributes, numpy names outside the allowlist
@@ -38,7 +38,7 @@ the reason goes back to the LLM verbatim. What is refused:
   called with exactly one argument.
 
 Finally RestrictedPython compiles the module with the loader's policy
-(:func:`~lesr_torchrl.codegen.sandbox.compile_module`), which adds what only the
+(:func:`~lesr_torchrl.codegen.compiler.compile_module`), which adds what only the
 compiler checks: module-level values that would run generated code or loops when
 the module loads, ``return`` in ``finally``.
 """
@@ -48,22 +48,23 @@ from __future__ import annotations
 import ast
 import difflib
 
+from lesr_torchrl.codegen.compiler import compile_module
+from lesr_torchrl.codegen.policy import (
+    ALLOWED_MODULES,
+    AVAILABLE_NAMES,
+    MODULE_STATEMENTS,
+    NUMPY_ALLOWED,
+    REQUIRED_FUNCTIONS,
+    allowed_names,
+    answer_line,
+    is_dunder_all,
+)
+from lesr_torchrl.codegen.purity import STATE_HINT, mutable_default, state_problem
 from lesr_torchrl.codegen.types import CodeRejected
 
-__all__ = ["MAX_CODE_CHARS", "REQUIRED_FUNCTIONS", "answer_line", "static_check"]
+__all__ = ["MAX_CODE_CHARS", "static_check"]
 
 MAX_CODE_CHARS = 60_000  # real answers are 1-5 kB; longer text is not a module to run
-REQUIRED_FUNCTIONS = ("revise_state", "intrinsic_reward")
-
-_ALLOWED_MODULES = ("numpy", "math", "numpy.linalg", "numpy.fft", "typing")
-
-_STATE_HINT = (
-    "The functions must keep no state between calls: a 'previous state' (or a counter, "
-    "cache or history) kept in a module-level variable breaks under batched envs and "
-    "across episodes, because revise_state and intrinsic_reward are called on states "
-    "of many environments and episodes, in any order. Compute every feature from the "
-    "argument alone."
-)
 
 _FORBIDDEN_NAMES: dict[str, str] = {}
 for _names, _why in (
@@ -115,22 +116,6 @@ _INSPECT_ATTRS = frozenset(
     """.split()
 )
 _FORMAT_ATTRS = frozenset(["format", "format_map"])
-_MUTATORS = frozenset(
-    """
-    append extend insert pop remove clear update setdefault popitem add discard sort
-    reverse fill resize put itemset setfield setflags partition
-    intersection_update difference_update symmetric_difference_update
-    """.split()
-)
-_TOP_LEVEL_OK = (
-    ast.Import,
-    ast.ImportFrom,
-    ast.FunctionDef,
-    ast.Assign,
-    ast.AnnAssign,
-    ast.AugAssign,
-    ast.Pass,
-)
 
 
 def _quote(lines: list[str], lineno: int | None) -> str:
@@ -199,8 +184,6 @@ class _Checker:
         # Names and attributes that are the object of an attribute read (`np` in
         # `np.sqrt`): a module may appear only there.
         self.attribute_bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
-        from lesr_torchrl.codegen.sandbox import is_dunder_all
-
         # ``__all__ = [...]`` at module level is the one dunder name allowed (as a target).
         self.dunder_all = {
             id(s.targets[0] if isinstance(s, ast.Assign) else s.target)
@@ -211,9 +194,10 @@ class _Checker:
         for node in ast.walk(tree):
             self._node(node)
         self._functions(tree)
-        self._purity(tree)
-        from lesr_torchrl.codegen.sandbox import compile_module
-
+        module_vars = self.module_names - self.numpy_aliases - self.math_aliases
+        problem = state_problem(tree, module_vars, lambda n: self._module_of(n) == "numpy")
+        if problem is not None:
+            raise self.reject(*problem)
         compile_module(self.code, line_map=self.line_map)
 
     # -- bindings ---------------------------------------------------------------
@@ -266,7 +250,7 @@ class _Checker:
         for n in ast.walk(tree):
             if isinstance(n, ast.Import):
                 for a in n.names:
-                    if a.asname and a.name in _ALLOWED_MODULES:
+                    if a.asname and a.name in ALLOWED_MODULES:
                         modules[a.asname] = a.name
                     elif a.name == "typing":
                         modules["typing"] = "typing"
@@ -292,7 +276,7 @@ class _Checker:
 
     def _top_level(self, tree: ast.Module) -> None:
         for stmt in tree.body:
-            if isinstance(stmt, _TOP_LEVEL_OK):
+            if isinstance(stmt, MODULE_STATEMENTS):
                 continue
             if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
                 continue  # docstring or stray string
@@ -309,7 +293,7 @@ class _Checker:
     def _node(self, node: ast.AST) -> None:
         if isinstance(node, ast.Import):
             for a in node.names:
-                if a.name not in _ALLOWED_MODULES:
+                if a.name not in ALLOWED_MODULES:
                     raise self.reject(
                         node,
                         f"`import {a.name}` is not allowed: only numpy and math may be "
@@ -352,7 +336,7 @@ class _Checker:
         elif isinstance(node, (ast.Global, ast.Nonlocal)):
             word = "global" if isinstance(node, ast.Global) else "nonlocal"
             raise self.reject(
-                node, f"`{word} {', '.join(node.names)}` is not allowed. {_STATE_HINT}"
+                node, f"`{word} {', '.join(node.names)}` is not allowed. {STATE_HINT}"
             )
         elif isinstance(node, ast.ClassDef):
             raise self.reject(node, "class definitions are not allowed; write plain functions")
@@ -395,10 +379,8 @@ class _Checker:
                 )
 
     def _import_from(self, node: ast.ImportFrom) -> None:
-        from lesr_torchrl.codegen.sandbox import NUMPY_ALLOWED, allowed_names
-
         module = node.module or ""
-        if node.level or module not in _ALLOWED_MODULES:
+        if node.level or module not in ALLOWED_MODULES:
             raise self.reject(
                 node,
                 f"`from {'.' * node.level}{module} import ...` is not allowed: only numpy "
@@ -433,8 +415,6 @@ class _Checker:
         ):
             self._module_as_value(node, name)
         if isinstance(node.ctx, ast.Load) and name not in self.bound:
-            from lesr_torchrl.codegen.sandbox import AVAILABLE_NAMES
-
             if name not in AVAILABLE_NAMES:
                 # An allowlist: the loader's namespace holds exactly these names, so
                 # anything else (`bytearray`, `memoryview`, `help`, a typo) fails there.
@@ -465,7 +445,7 @@ class _Checker:
             raise self.reject(
                 node,
                 f"assigning or deleting an attribute (`.{attr}`) is not allowed: "
-                f"attributes stored on functions or objects keep state. {_STATE_HINT}",
+                f"attributes stored on functions or objects keep state. {STATE_HINT}",
             )
         # Attributes of other objects (`s.tofile`, `s.ctypes`) are refused by the
         # restricted loader, which knows the object's type; here only modules are known.
@@ -483,8 +463,6 @@ class _Checker:
         )
 
     def _module_attribute(self, node: ast.AST, module: str, attr: str) -> None:
-        from lesr_torchrl.codegen.sandbox import allowed_names
-
         label = {"numpy": "np", "numpy.linalg": "np.linalg", "numpy.fft": "np.fft"}.get(
             module, module
         )
@@ -503,15 +481,13 @@ class _Checker:
         )
 
     def _defaults(self, node: ast.FunctionDef | ast.Lambda) -> None:
-        for d in [*node.args.defaults, *node.args.kw_defaults]:
-            if d is None:
-                continue
-            if not _is_constant(d):
-                raise self.reject(
-                    d,
-                    "default argument values must be constants (numbers, strings, None, "
-                    f"tuples of them): a mutable default keeps state. {_STATE_HINT}",
-                )
+        bad = mutable_default(node)
+        if bad is not None:
+            raise self.reject(
+                bad,
+                "default argument values must be constants (numbers, strings, None, "
+                f"tuples of them): a mutable default keeps state. {STATE_HINT}",
+            )
 
     def _functions(self, tree: ast.Module) -> None:
         defined = {s.name: s for s in tree.body if isinstance(s, ast.FunctionDef)}
@@ -560,126 +536,6 @@ class _Checker:
             "`revise_state(s)` and `intrinsic_reward(updated_s)` at module level",
             "static",
         )
-
-    # -- purity -----------------------------------------------------------------
-
-    @staticmethod
-    def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> dict[str, str]:
-        """Local names bound to a module-level value or part of one (``h = _H``),
-        each mapped to the module-level name."""
-        aliases: dict[str, str] = {}
-        changed = True
-        while changed:
-            changed = False
-            for n in nodes:
-                pairs: list[tuple[ast.AST, ast.AST]] = []
-                if isinstance(n, ast.Assign):
-                    pairs = [(t, n.value) for t in n.targets]
-                elif isinstance(n, (ast.For, ast.comprehension)):
-                    pairs = [(n.target, n.iter)]
-                elif isinstance(n, ast.NamedExpr):
-                    pairs = [(n.target, n.value)]
-                for target, value in pairs:
-                    root = _alias_root(value)
-                    if root is None or (root not in shared and root not in aliases):
-                        continue
-                    for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
-                        if name not in aliases and name != root:
-                            aliases[name] = aliases.get(root, root)
-                            changed = True
-        return aliases
-
-    def _positional_outs(self, call: ast.Call) -> list[ast.AST]:
-        """Arguments a numpy ufunc writes into (``np.add(a, b, out)``)."""
-        import numpy as np
-
-        func = call.func
-        if not (isinstance(func, ast.Attribute) and self._module_of(func.value) == "numpy"):
-            return []
-        ufunc = getattr(np, func.attr, None)
-        if not isinstance(ufunc, np.ufunc):
-            return []
-        return list(call.args[ufunc.nin :])
-
-    def _purity(self, tree: ast.Module) -> None:
-        module_vars = self.module_names - self.numpy_aliases - self.math_aliases
-        if not module_vars:
-            return
-        for fn in (n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.Lambda))):
-            local = {a.arg for a in ast.walk(fn.args) if isinstance(a, ast.arg)}
-            body = fn.body if isinstance(fn, ast.FunctionDef) else [fn.body]
-            nodes = [n for stmt in body for n in ast.walk(stmt)]
-            local |= {
-                n.id for n in nodes if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
-            }
-            shared = module_vars - local
-            aliases = self._aliases_of(nodes, shared)
-            shared |= set(aliases)
-            fname = getattr(fn, "name", "lambda")
-            for n in nodes:
-                hits: list[str | None] = []
-                if isinstance(n, ast.Subscript) and not isinstance(n.ctx, ast.Load):
-                    hits.append(_root_name(n.value))
-                if isinstance(n, ast.Call):
-                    if isinstance(n.func, ast.Attribute) and n.func.attr in _MUTATORS:
-                        hits.append(_root_name(n.func.value))
-                    for kw in n.keywords:
-                        if kw.arg == "out":
-                            outs = kw.value.elts if isinstance(kw.value, ast.Tuple) else [kw.value]
-                            hits += [_root_name(o) for o in outs]
-                    hits += [_root_name(a) for a in self._positional_outs(n)]
-                for hit in hits:
-                    if hit is not None and hit in shared:
-                        via = f" (through `{hit}`)" if hit in aliases else ""
-                        raise self.reject(
-                            n,
-                            f"`{fname}` modifies the module-level variable "
-                            f"`{aliases.get(hit, hit)}`{via}. {_STATE_HINT}",
-                        )
-
-
-def _alias_root(node: ast.AST) -> str | None:
-    # `_H`, `_W[:3]`, `_D["k"]`: the same object (or a view of it); a call is a new one.
-    while isinstance(node, ast.Subscript):
-        node = node.value
-    return node.id if isinstance(node, ast.Name) else None
-
-
-def _root_name(node: ast.AST) -> str | None:
-    while isinstance(node, (ast.Attribute, ast.Subscript)):
-        node = node.value
-    return node.id if isinstance(node, ast.Name) else None
-
-
-def _is_constant(node: ast.AST) -> bool:
-    if isinstance(node, ast.Constant):
-        return True
-    if isinstance(node, ast.UnaryOp):
-        return _is_constant(node.operand)
-    if isinstance(node, ast.Tuple):
-        return all(_is_constant(e) for e in node.elts)
-    return False
-
-
-def answer_line(line_map: tuple[int, ...] | None, lineno: int | None) -> int | None:
-    """Translate a line of the extracted code into the line of the answer it came from.
-
-    Args:
-        line_map: per code line, its 1-based line in the answer (0: a line the
-            extraction inserted), from :func:`~lesr_torchrl.codegen.extract.extract_code_lines`;
-            ``None`` when the code is the whole file.
-        lineno: 1-based line in the code.
-
-    Returns:
-        The answer's line (``lineno`` itself when it cannot be translated).
-
-    Examples:
-        >>> answer_line((4, 5, 0, 9), 2), answer_line(None, 2), answer_line((4,), 7)
-        (5, 2, 7)
-    """
-    if line_map and lineno is not None and 1 <= lineno <= len(line_map) and line_map[lineno - 1]:
-        return line_map[lineno - 1]
-    return lineno
 
 
 def static_check(code: str, *, line_map: tuple[int, ...] | None = None) -> None:
