@@ -150,7 +150,7 @@ def _readable_names(
     except Exception:  # an unregistered custom task: keep the names as they are
         dims = []
     try:
-        from lesr_torchrl.llm.offline import features_in_code
+        from lesr_torchrl.codegen import features_in_code
 
         features = features_in_code(code or "")
     except Exception:  # no declared names

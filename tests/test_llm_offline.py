@@ -8,15 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from lesr_torchrl.codegen import check_answer, extract_code, load_pair, source_states
-from lesr_torchrl.llm import PermanentLLMError, Request, make_llm
-from lesr_torchrl.llm.offline import (
-    FEATURE_CATEGORIES,
-    OFFLINE_MARKER,
-    OfflineProposer,
-    feature_catalogue,
+from lesr_torchrl.codegen import (
+    check_answer,
+    extract_code,
     features_in_code,
+    load_pair,
+    source_states,
 )
+from lesr_torchrl.llm import PermanentLLMError, Request, make_llm
+from lesr_torchrl.llm.offline import OFFLINE_MARKER, OfflineProposer
+from lesr_torchrl.llm.offline_features import FEATURE_CATEGORIES, feature_catalogue
 from lesr_torchrl.tasks import get_task, list_tasks
 
 __all__: list[str] = []
@@ -306,3 +307,26 @@ def test_request_without_task_is_a_clear_error():
         in llm.complete(Request(messages=({"role": "user", "content": "hi"},))).text
     )
     assert llm.usage_totals()["total_tokens"] == 0 and llm.estimated_cost_usd() is None
+
+
+@pytest.mark.parametrize("kind", ["propose", "analysis", "retry"])
+def test_task_as_a_plain_dict_gets_the_same_answer(kind):
+    # The search passes the task as ``task.to_dict()``: a plain value, as every meta entry.
+    task = get_task("Swimmer-v5")
+    llm = OfflineProposer(seed=2)
+    answers = [llm.complete(_req("Swimmer-v5", iteration=0, sample=k)).text for k in range(3)]
+    feedback = _feedback(task, answers, features_in_code(extract_code(answers[0]))[0])
+    texts = []
+    for value in (task, task.to_dict()):
+        request = _req(None, iteration=1, sample=3, kind=kind, feedback=feedback, task=value)
+        texts.append(OfflineProposer(seed=2).complete(request).text)
+    assert texts[0] == texts[1]
+    assert texts[0].startswith(OFFLINE_MARKER)
+
+
+def test_old_offline_paths_still_import():
+    from lesr_torchrl import codegen, llm
+    from lesr_torchrl.llm import offline
+
+    assert offline.features_in_code is codegen.features_in_code
+    assert offline.feature_catalogue is llm.feature_catalogue

@@ -24,6 +24,7 @@ __all__ = [
     "check_answer",
     "check_code",
     "extract_code",
+    "features_in_code",
     "load_pair",
     "source_states",
     "static_check",
@@ -34,6 +35,7 @@ _LAZY = {
     "check_code": "lesr_torchrl.codegen.check",
     "source_states": "lesr_torchrl.codegen.check",
     "extract_code": "lesr_torchrl.codegen.extract",
+    "features_in_code": "lesr_torchrl.codegen.features",
     "static_check": "lesr_torchrl.codegen.static",
     "load_pair": "lesr_torchrl.codegen.sandbox",
 }

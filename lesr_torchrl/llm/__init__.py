@@ -68,7 +68,7 @@ _LAZY = {
     "AnthropicLLM": "lesr_torchrl.llm.anthropic_llm",
     "OFFLINE_MARKER": "lesr_torchrl.llm.offline",
     "OfflineProposer": "lesr_torchrl.llm.offline",
-    "feature_catalogue": "lesr_torchrl.llm.offline",
+    "feature_catalogue": "lesr_torchrl.llm.offline_features",
     "ReplayLLM": "lesr_torchrl.llm.replay",
     "ReplayThenLive": "lesr_torchrl.llm.replay",
     "TranscriptMiss": "lesr_torchrl.llm.replay",

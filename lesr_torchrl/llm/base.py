@@ -16,10 +16,15 @@ class Request:
         messages: Anthropic-style turns ``[{"role": "user"|"assistant", "content": str}]``.
         system: optional system prompt.
         meta: structured context that text-only backends ignore and the offline
-            proposer reads: ``task_id``, ``iteration``, ``sample``, ``kind``
-            (``"propose"``, ``"analysis"``, ``"retry"``) and ``feedback`` (a list of
-            per-candidate dicts with ``score``, ``lipschitz``, ``lipschitz_names``,
-            ``source_dim``, ``code``, ``status``). Not part of the request hash.
+            proposer reads, plain values only: ``task`` (the task's
+            :meth:`~lesr_torchrl.tasks.Task.to_dict`, which
+            :meth:`~lesr_torchrl.tasks.Task.from_dict` rebuilds; a ``Task`` object is
+            still accepted) or ``task_id`` (a registered task), ``iteration``,
+            ``sample``, ``kind`` (``"propose"``, ``"analysis"``, ``"retry"``) and
+            ``feedback`` (a list of per-candidate dicts with ``score``,
+            ``lipschitz``, ``lipschitz_names``, ``source_dim``, ``code``,
+            ``status``). Not part of the request hash; the transcript keeps it
+            without ``task`` and ``feedback``.
     """
 
     messages: tuple[dict[str, str], ...]

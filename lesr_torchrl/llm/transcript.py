@@ -48,8 +48,9 @@ __all__ = [
     "request_hash",
 ]
 
-# Meta entries that are large or not JSON values; the prompt text already carries
-# what the LLM read of them.
+# Meta entries that are large (the task's ``to_dict()``, the candidates' records) or,
+# from older callers, not JSON values (a ``Task``); the prompt text already carries what
+# the LLM read of them.
 _META_DROPPED = ("feedback", "task")
 
 
