@@ -1,9 +1,10 @@
 """What every backend shares: transcript recording, usage and budget accounting,
-bounded concurrency and the occurrence count of identical requests.
+bounded concurrency and the occurrence count of identical requests; for the backends
+behind a network API, their options and the retry loop.
 
-A backend subclasses :class:`BaseLLM` and implements ``_complete(request)``, which
-returns a :class:`Completion` with ``text``, ``usage`` and ``stop_reason`` (the rest
-is filled in here).
+A backend subclasses :class:`BaseLLM` (a network one :class:`RemoteLLM`) and
+implements ``_complete(request)``, which returns a :class:`Completion` with ``text``,
+``usage`` and ``stop_reason`` (the rest is filled in here).
 """
 
 from __future__ import annotations
@@ -12,9 +13,11 @@ import email.utils
 import logging
 import math
 import os
+import random
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import replace
 from typing import Any
@@ -30,8 +33,17 @@ from lesr_torchrl.llm.transcript import TranscriptWriter, request_hash
 
 __all__ = [
     "CONNECT_RETRY_S",
+    "DEFAULT_MAX_CONCURRENCY",
+    "DEFAULT_MAX_RETRIES",
+    "DEFAULT_MAX_RETRY_AFTER_S",
+    "DEFAULT_MAX_TOKENS",
+    "DEFAULT_RETRY_BASE_S",
+    "DEFAULT_RETRY_CAP_S",
+    "DEFAULT_TIMEOUT_S",
     "BaseLLM",
     "ConnectionRetries",
+    "RemoteLLM",
+    "env_default",
     "estimate_prompt_tokens",
     "retry_after_s",
 ]
@@ -57,6 +69,26 @@ def estimate_prompt_tokens(request: Request) -> int:
     return int(math.ceil(chars / _CHARS_PER_TOKEN)) + _TOKENS_PER_MESSAGE * (
         len(request.messages) + 1
     )
+
+
+# The defaults of the network backends' options (``make_llm`` documents them).
+DEFAULT_MAX_TOKENS = 4096  # a prose analysis plus two functions fits comfortably
+DEFAULT_TIMEOUT_S = 300.0
+DEFAULT_MAX_RETRIES = 8
+DEFAULT_RETRY_BASE_S = 1.0
+DEFAULT_RETRY_CAP_S = 60.0
+DEFAULT_MAX_RETRY_AFTER_S = 600.0
+DEFAULT_MAX_CONCURRENCY = 6  # the paper's K samples of an iteration at once
+
+
+def env_default(value: Any, variable: str, default: Any = None) -> Any:
+    """``value``, else the environment's ``variable``, else ``default`` (empty counts as unset).
+
+    Examples:
+        >>> env_default("m", "LESR_NO_SUCH_VARIABLE", "d"), env_default(None, "LESR_NO_SUCH_VARIABLE", "d")
+        ('m', 'd')
+    """
+    return value or os.environ.get(variable) or default
 
 
 # Seconds a request keeps retrying connection failures (DNS, refused, reset) before it
@@ -337,3 +369,101 @@ class BaseLLM:
             usage["output_tokens"],
         )
         return completion
+
+
+class RemoteLLM(BaseLLM):
+    """A backend behind a network API: the options every such backend takes, and the
+    retry loop (the SDK's own retries are off, so every attempt, wait and failure is
+    ours: visible and tested).
+
+    Args:
+        model: the model id.
+        max_tokens: answer length limit per request.
+        temperature: sent when not ``None``.
+        timeout: seconds before one attempt counts as timed out (then retried).
+        max_retries: retries after the first attempt for transient failures.
+        retry_base_s: first backoff step in seconds (doubles per retry).
+        retry_cap_s: longest backoff step in seconds.
+        max_retry_after_s: the longest ``retry-after`` wait honoured; longer ones are
+            cut to this.
+        max_concurrency, max_llm_tokens, transcript, tokens_used: as for
+            :class:`BaseLLM`.
+    """
+
+    def __init__(
+        self,
+        *,
+        model: str,
+        max_tokens: int,
+        temperature: float | None,
+        timeout: float,
+        max_retries: int,
+        retry_base_s: float,
+        retry_cap_s: float,
+        max_retry_after_s: float,
+        max_concurrency: int,
+        max_llm_tokens: int | None,
+        transcript: str | os.PathLike[str] | None,
+        tokens_used: int,
+    ):
+        super().__init__(
+            model=model,
+            params={"max_tokens": int(max_tokens), "temperature": temperature},
+            transcript=transcript,
+            max_concurrency=max_concurrency,
+            max_llm_tokens=max_llm_tokens,
+            tokens_used=tokens_used,
+        )
+        self.max_tokens = int(max_tokens)
+        self.temperature = temperature
+        self.timeout = float(timeout)
+        self.max_retries = int(max_retries)
+        self.retry_base_s = float(retry_base_s)
+        self.retry_cap_s = float(retry_cap_s)
+        self.max_retry_after_s = float(max_retry_after_s)
+        self._rng = random.Random()
+
+    def _backoff_s(self, attempt: int) -> float:
+        """Exponential backoff with jitter: uniform in ``[d/2, d]``,
+        ``d = min(retry_cap_s, retry_base_s * 2**attempt)``."""
+        step = min(self.retry_cap_s, self.retry_base_s * (2.0**attempt))
+        return self._rng.uniform(step / 2.0, step)
+
+    def _asked_wait_s(self, headers: Any) -> float | None:
+        """The wait the server asked for (``retry-after``), capped; ``None`` if none."""
+        asked = retry_after_s(headers)
+        return None if asked is None else min(asked, self.max_retry_after_s)
+
+    def _with_retries(
+        self,
+        attempt: Callable[[int], Completion | tuple[float, str]],
+        *,
+        label: str,
+        gave_up: Callable[[str], str],
+    ) -> Completion:
+        """Call ``attempt(n)`` until it returns a :class:`Completion`.
+
+        Args:
+            attempt: one try; returns the answer, or ``(wait_s, what_failed)`` for a
+                transient failure; raises for a permanent one.
+            label: the API's name in the log lines.
+            gave_up: the message of the final :class:`LLMError`, given the last failure.
+        """
+        last = ""
+        for n in range(self.max_retries + 1):
+            result = attempt(n)
+            if isinstance(result, Completion):
+                return result
+            wait_s, last = result
+            if n == self.max_retries:
+                break
+            _log.warning(
+                "%s request attempt %d/%d: %s; retrying in %.2fs",
+                label,
+                n + 1,
+                self.max_retries + 1,
+                last,
+                wait_s,
+            )
+            time.sleep(wait_s)
+        raise LLMError(gave_up(last))

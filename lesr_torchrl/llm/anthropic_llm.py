@@ -18,20 +18,27 @@ Examples:
 
 from __future__ import annotations
 
-import logging
 import os
-import random
-import time
 from typing import Any
 
 import anthropic
 
-from lesr_torchrl.llm._common import CONNECT_RETRY_S, BaseLLM, ConnectionRetries, retry_after_s
+from lesr_torchrl.llm._common import (
+    CONNECT_RETRY_S,
+    DEFAULT_MAX_CONCURRENCY,
+    DEFAULT_MAX_RETRIES,
+    DEFAULT_MAX_RETRY_AFTER_S,
+    DEFAULT_MAX_TOKENS,
+    DEFAULT_RETRY_BASE_S,
+    DEFAULT_RETRY_CAP_S,
+    DEFAULT_TIMEOUT_S,
+    ConnectionRetries,
+    RemoteLLM,
+    env_default,
+)
 from lesr_torchrl.llm.base import Completion, LLMError, PermanentLLMError, Request
 
 __all__ = ["AnthropicLLM", "DEFAULT_MODEL", "PRICES_USD_PER_MTOK", "price_of"]
-
-_log = logging.getLogger("lesr_torchrl.llm")
 
 #: Used when neither ``model=`` nor ``LESR_MODEL`` is given.
 DEFAULT_MODEL = "claude-sonnet-4-6"
@@ -75,7 +82,7 @@ def price_of(model: str) -> tuple[float, float] | None:
     return PRICES_USD_PER_MTOK[best] if best else None
 
 
-class AnthropicLLM(BaseLLM):
+class AnthropicLLM(RemoteLLM):
     """Claude through the Messages API.
 
     Args:
@@ -90,12 +97,8 @@ class AnthropicLLM(BaseLLM):
             API's default, which is what gives the K samples their diversity. A
             value is sent as ``temperature`` in the request body for models and
             gateways that still accept it.
-        timeout: seconds before one attempt counts as timed out (then retried).
-        max_retries: retries after the first attempt for transient failures.
-        retry_base_s: first backoff step in seconds (doubles per retry).
-        retry_cap_s: longest backoff step in seconds.
-        max_retry_after_s: the longest ``retry-after`` wait honoured; longer ones are
-            cut to this.
+        timeout, max_retries, retry_base_s, retry_cap_s, max_retry_after_s: the
+            retry policy, as for :class:`~lesr_torchrl.llm._common.RemoteLLM`.
         connect_retry_s: connection failures (DNS, refused, reset) are retried for at
             most this many seconds per request, then the request fails naming the
             base URL (default 30).
@@ -116,56 +119,49 @@ class AnthropicLLM(BaseLLM):
         model: str | None = None,
         api_key: str | None = None,
         base_url: str | None = None,
-        max_tokens: int = 4096,
+        max_tokens: int = DEFAULT_MAX_TOKENS,
         temperature: float | None = None,
-        timeout: float = 300.0,
-        max_retries: int = 8,
-        retry_base_s: float = 1.0,
-        retry_cap_s: float = 60.0,
-        max_retry_after_s: float = 600.0,
+        timeout: float = DEFAULT_TIMEOUT_S,
+        max_retries: int = DEFAULT_MAX_RETRIES,
+        retry_base_s: float = DEFAULT_RETRY_BASE_S,
+        retry_cap_s: float = DEFAULT_RETRY_CAP_S,
+        max_retry_after_s: float = DEFAULT_MAX_RETRY_AFTER_S,
         connect_retry_s: float = CONNECT_RETRY_S,
-        max_concurrency: int = 6,
+        max_concurrency: int = DEFAULT_MAX_CONCURRENCY,
         max_llm_tokens: int | None = None,
         transcript: str | os.PathLike[str] | None = None,
         tokens_used: int = 0,
     ):
-        model = model or os.environ.get("LESR_MODEL") or DEFAULT_MODEL
         super().__init__(
-            model=model,
-            params={"max_tokens": int(max_tokens), "temperature": temperature},
-            transcript=transcript,
+            model=env_default(model, "LESR_MODEL", DEFAULT_MODEL),
+            max_tokens=max_tokens,
+            temperature=temperature,
+            timeout=timeout,
+            max_retries=max_retries,
+            retry_base_s=retry_base_s,
+            retry_cap_s=retry_cap_s,
+            max_retry_after_s=max_retry_after_s,
             max_concurrency=max_concurrency,
             max_llm_tokens=max_llm_tokens,
+            transcript=transcript,
             tokens_used=tokens_used,
         )
-        api_key = api_key or os.environ.get("ANTHROPIC_API_KEY")
+        api_key = env_default(api_key, "ANTHROPIC_API_KEY")
         if not api_key:
             raise PermanentLLMError(
                 "no Anthropic API key: set ANTHROPIC_API_KEY (or pass api_key=), "
                 "or use --llm offline to run without an LLM"
             )
-        self.max_tokens = int(max_tokens)
-        self.temperature = temperature
-        self.timeout = float(timeout)
-        self.max_retries = int(max_retries)
-        self.retry_base_s = float(retry_base_s)
-        self.retry_cap_s = float(retry_cap_s)
-        self.max_retry_after_s = float(max_retry_after_s)
         self.connect_retry_s = float(connect_retry_s)
-        self._rng = random.Random()
         self._client = anthropic.Anthropic(
             api_key=api_key,
-            base_url=base_url or os.environ.get("ANTHROPIC_BASE_URL") or None,
+            base_url=env_default(base_url, "ANTHROPIC_BASE_URL"),
             timeout=self.timeout,
-            max_retries=0,  # ours, below: visible, tested, honouring retry-after
+            max_retries=0,  # ours (RemoteLLM): visible, tested, honouring retry-after
         )
 
     def _prices(self) -> tuple[float, float] | None:
         return price_of(self.model)
-
-    def _backoff_s(self, attempt: int) -> float:
-        step = min(self.retry_cap_s, self.retry_base_s * (2.0**attempt))
-        return self._rng.uniform(step / 2.0, step)
 
     def _complete(self, request: Request) -> Completion:
         kwargs: dict[str, Any] = {
@@ -178,28 +174,24 @@ class AnthropicLLM(BaseLLM):
         if self.temperature is not None:
             # Not a keyword of this SDK's messages.create; sent in the body as is.
             kwargs["extra_body"] = {"temperature": self.temperature}
-        last = ""
         connection = ConnectionRetries(self.connect_retry_s)
-        for attempt in range(self.max_retries + 1):
+
+        def attempt(n: int) -> Completion | tuple[float, str]:
             try:
                 msg = self._client.messages.create(**kwargs)
             except anthropic.APIStatusError as err:
                 status = int(err.status_code)
                 if not (status in _RETRYABLE or status >= 500):
                     raise PermanentLLMError(self._explain(err)) from err
-                asked = retry_after_s(err.response.headers)
-                wait = (
-                    min(asked, self.max_retry_after_s)
-                    if asked is not None
-                    else self._backoff_s(attempt)
-                )
-                last = f"HTTP {status} ({err.type or 'error'}: {err.api_message or err.message})"
+                wait = self._asked_wait_s(err.response.headers)
+                if wait is None:
+                    wait = self._backoff_s(n)
+                detail = err.api_message or err.message
+                return wait, f"HTTP {status} ({err.type or 'error'}: {detail})"
             except anthropic.APITimeoutError:
-                wait = self._backoff_s(attempt)
-                last = f"timed out after {self.timeout:g}s"
+                return self._backoff_s(n), f"timed out after {self.timeout:g}s"
             except anthropic.APIConnectionError as err:
-                wait = self._backoff_s(attempt)
-                last = f"connection failed ({err.message})"
+                wait = self._backoff_s(n)
                 if not connection.allows(wait):
                     raise LLMError(
                         f"cannot reach the Anthropic API at {self._client.base_url} "
@@ -207,37 +199,29 @@ class AnthropicLLM(BaseLLM):
                         "network, a proxy (HTTPS_PROXY) or ANTHROPIC_BASE_URL / --base-url; "
                         "everything answered so far is kept"
                     ) from err
-            else:
-                text = "".join(
-                    getattr(block, "text", "")
-                    for block in msg.content
-                    if getattr(block, "type", "") == "text"
-                )
-                usage = {
-                    "input_tokens": int(msg.usage.input_tokens or 0),
-                    "output_tokens": int(msg.usage.output_tokens or 0),
-                }
-                return Completion(
-                    text=text,
-                    model=self.model,
-                    usage=usage,
-                    stop_reason=str(msg.stop_reason or ""),
-                )
-            if attempt == self.max_retries:
-                break
-            _log.warning(
-                "Anthropic request attempt %d/%d: %s; retrying in %.2fs",
-                attempt + 1,
-                self.max_retries + 1,
-                last,
-                wait,
+                return wait, f"connection failed ({err.message})"
+            text = "".join(
+                getattr(block, "text", "")
+                for block in msg.content
+                if getattr(block, "type", "") == "text"
             )
-            time.sleep(wait)
-        raise LLMError(
-            f"the Anthropic API kept failing after {self.max_retries + 1} attempts (last: "
-            f"{last}). Everything answered so far is in the transcript: resume the run "
-            "later (lesr run --resume DIR), or allow more retries or a longer timeout "
-            "(the LLM options max_retries and timeout)."
+            usage = {
+                "input_tokens": int(msg.usage.input_tokens or 0),
+                "output_tokens": int(msg.usage.output_tokens or 0),
+            }
+            return Completion(
+                text=text, model=self.model, usage=usage, stop_reason=str(msg.stop_reason or "")
+            )
+
+        return self._with_retries(
+            attempt,
+            label="Anthropic",
+            gave_up=lambda last: (
+                f"the Anthropic API kept failing after {self.max_retries + 1} attempts (last: "
+                f"{last}). Everything answered so far is in the transcript: resume the run "
+                "later (lesr run --resume DIR), or allow more retries or a longer timeout "
+                "(the LLM options max_retries and timeout)."
+            ),
         )
 
     def _explain(self, err: anthropic.APIStatusError) -> str:

@@ -13,18 +13,23 @@ Examples:
 
 from __future__ import annotations
 
-import logging
 import os
-import random
-import time
 from typing import Any
 
-from lesr_torchrl.llm._common import BaseLLM, retry_after_s
+from lesr_torchrl.llm._common import (
+    DEFAULT_MAX_CONCURRENCY,
+    DEFAULT_MAX_RETRIES,
+    DEFAULT_MAX_RETRY_AFTER_S,
+    DEFAULT_MAX_TOKENS,
+    DEFAULT_RETRY_BASE_S,
+    DEFAULT_RETRY_CAP_S,
+    DEFAULT_TIMEOUT_S,
+    RemoteLLM,
+    env_default,
+)
 from lesr_torchrl.llm.base import Completion, LLMError, PermanentLLMError, Request
 
 __all__ = ["OpenAILLM"]
-
-_log = logging.getLogger("lesr_torchrl.llm")
 
 
 def _import_openai() -> Any:
@@ -39,7 +44,7 @@ def _import_openai() -> Any:
     return openai
 
 
-class OpenAILLM(BaseLLM):
+class OpenAILLM(RemoteLLM):
     """A model behind an OpenAI-compatible Chat Completions endpoint.
 
     Args:
@@ -48,7 +53,8 @@ class OpenAILLM(BaseLLM):
         api_key: ``OPENAI_API_KEY`` by default; local servers accept any string.
         max_tokens, temperature, timeout, max_retries, retry_base_s, retry_cap_s,
         max_retry_after_s, max_concurrency, max_llm_tokens, transcript, tokens_used: as
-            for :class:`~lesr_torchrl.llm.anthropic_llm.AnthropicLLM` (temperature
+            for :class:`~lesr_torchrl.llm._common.RemoteLLM`, with the defaults of
+            :class:`~lesr_torchrl.llm.anthropic_llm.AnthropicLLM` (but temperature
             defaults to 1.0 here, which servers accept).
 
     Raises:
@@ -63,20 +69,20 @@ class OpenAILLM(BaseLLM):
         model: str | None = None,
         base_url: str | None = None,
         api_key: str | None = None,
-        max_tokens: int = 4096,
+        max_tokens: int = DEFAULT_MAX_TOKENS,
         temperature: float | None = 1.0,
-        timeout: float = 300.0,
-        max_retries: int = 8,
-        retry_base_s: float = 1.0,
-        retry_cap_s: float = 60.0,
-        max_retry_after_s: float = 600.0,
-        max_concurrency: int = 6,
+        timeout: float = DEFAULT_TIMEOUT_S,
+        max_retries: int = DEFAULT_MAX_RETRIES,
+        retry_base_s: float = DEFAULT_RETRY_BASE_S,
+        retry_cap_s: float = DEFAULT_RETRY_CAP_S,
+        max_retry_after_s: float = DEFAULT_MAX_RETRY_AFTER_S,
+        max_concurrency: int = DEFAULT_MAX_CONCURRENCY,
         max_llm_tokens: int | None = None,
         transcript: str | os.PathLike[str] | None = None,
         tokens_used: int = 0,
     ):
         openai = _import_openai()
-        model = model or os.environ.get("LESR_MODEL")
+        model = env_default(model, "LESR_MODEL")
         if not model:
             raise PermanentLLMError(
                 "--llm openai needs a model name: pass --model (or set LESR_MODEL) to a "
@@ -84,26 +90,24 @@ class OpenAILLM(BaseLLM):
             )
         super().__init__(
             model=model,
-            params={"max_tokens": int(max_tokens), "temperature": temperature},
-            transcript=transcript,
+            max_tokens=max_tokens,
+            temperature=temperature,
+            timeout=timeout,
+            max_retries=max_retries,
+            retry_base_s=retry_base_s,
+            retry_cap_s=retry_cap_s,
+            max_retry_after_s=max_retry_after_s,
             max_concurrency=max_concurrency,
             max_llm_tokens=max_llm_tokens,
+            transcript=transcript,
             tokens_used=tokens_used,
         )
         self._openai = openai
-        self.max_tokens = int(max_tokens)
-        self.temperature = temperature
-        self.timeout = float(timeout)
-        self.max_retries = int(max_retries)
-        self.retry_base_s = float(retry_base_s)
-        self.retry_cap_s = float(retry_cap_s)
-        self.max_retry_after_s = float(max_retry_after_s)
-        self._rng = random.Random()
         self._client = openai.OpenAI(
-            api_key=api_key or os.environ.get("OPENAI_API_KEY") or "not-needed",
-            base_url=base_url or os.environ.get("OPENAI_BASE_URL") or None,
+            api_key=env_default(api_key, "OPENAI_API_KEY", "not-needed"),
+            base_url=env_default(base_url, "OPENAI_BASE_URL"),
             timeout=self.timeout,
-            max_retries=0,
+            max_retries=0,  # ours (RemoteLLM): visible, tested, honouring retry-after
         )
 
     def _complete(self, request: Request) -> Completion:
@@ -118,55 +122,47 @@ class OpenAILLM(BaseLLM):
         }
         if self.temperature is not None:
             kwargs["temperature"] = self.temperature
-        last = ""
-        for attempt in range(self.max_retries + 1):
-            step = min(self.retry_cap_s, self.retry_base_s * 2.0**attempt)
-            wait = self._rng.uniform(step / 2.0, step)
+
+        def attempt(n: int) -> Completion | tuple[float, str]:
+            wait = self._backoff_s(n)
             try:
                 resp = self._client.chat.completions.create(**kwargs)
             except openai.APIStatusError as err:
                 status = int(err.status_code)
                 if not (status in (408, 409, 429) or status >= 500):
                     raise PermanentLLMError(self._explain(err)) from err
-                asked = retry_after_s(err.response.headers)
-                wait = min(asked, self.max_retry_after_s) if asked is not None else wait
-                last = f"HTTP {status} ({_detail(err)})"
+                asked = self._asked_wait_s(err.response.headers)
+                return (wait if asked is None else asked), f"HTTP {status} ({_detail(err)})"
             except openai.APITimeoutError:
-                last = f"timed out after {self.timeout:g}s"
+                return wait, f"timed out after {self.timeout:g}s"
             except openai.APIConnectionError as err:
-                last = f"connection failed ({err.message})"
-            else:
-                if not resp.choices:
-                    raise LLMError(
-                        f"the server at {self._client.base_url} answered without a choice "
-                        f"(model {self.model!r}); check that it serves Chat Completions"
-                    )
-                choice = resp.choices[0]
-                usage = getattr(resp, "usage", None)
-                return Completion(
-                    text=choice.message.content or "",
-                    model=self.model,
-                    usage={
-                        "input_tokens": int(getattr(usage, "prompt_tokens", 0) or 0),
-                        "output_tokens": int(getattr(usage, "completion_tokens", 0) or 0),
-                    },
-                    stop_reason=str(choice.finish_reason or ""),
+                return wait, f"connection failed ({err.message})"
+            if not resp.choices:
+                raise LLMError(
+                    f"the server at {self._client.base_url} answered without a choice "
+                    f"(model {self.model!r}); check that it serves Chat Completions"
                 )
-            if attempt == self.max_retries:
-                break
-            _log.warning(
-                "OpenAI-compatible request attempt %d/%d: %s; retrying in %.2fs",
-                attempt + 1,
-                self.max_retries + 1,
-                last,
-                wait,
+            choice = resp.choices[0]
+            usage = getattr(resp, "usage", None)
+            return Completion(
+                text=choice.message.content or "",
+                model=self.model,
+                usage={
+                    "input_tokens": int(getattr(usage, "prompt_tokens", 0) or 0),
+                    "output_tokens": int(getattr(usage, "completion_tokens", 0) or 0),
+                },
+                stop_reason=str(choice.finish_reason or ""),
             )
-            time.sleep(wait)
-        raise LLMError(
-            f"the OpenAI-compatible server at {self._client.base_url} kept failing after "
-            f"{self.max_retries + 1} attempts (last: {last}). Everything answered so far is "
-            "in the transcript: check that the server runs, then resume the run (lesr run "
-            "--resume DIR)."
+
+        return self._with_retries(
+            attempt,
+            label="OpenAI-compatible",
+            gave_up=lambda last: (
+                f"the OpenAI-compatible server at {self._client.base_url} kept failing after "
+                f"{self.max_retries + 1} attempts (last: {last}). Everything answered so far "
+                "is in the transcript: check that the server runs, then resume the run (lesr "
+                "run --resume DIR)."
+            ),
         )
 
     def _explain(self, err: Any) -> str:
