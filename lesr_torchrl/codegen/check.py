@@ -63,10 +63,10 @@ __all__ = [
     "source_states",
 ]
 
-DEFAULT_TIMEOUT_S = 10.0  # wall clock for load + checks; a healthy answer takes ~0.2 s
+DEFAULT_TIMEOUT_S = 10.0  # wall clock for load + checks; far more than a healthy answer needs
 DEFAULT_MEMORY_MB = 512.0  # address space the generated code may add to the worker's
 DEFAULT_N_STATES = 64  # states of the random rollout the checks run on
-MAX_CALL_US = 2000.0  # 2 ms median per call: both functions run on every env step
+MAX_CALL_US = 2000.0  # the limit of every call, on every state: both run on every env step
 REWARD_BOUND = 100.0  # |intrinsic_reward| limit on real states
 PREFIX_RTOL = 1e-5  # revise_state(s)[:d] == s within float32 precision
 PREFIX_ATOL = 1e-6
