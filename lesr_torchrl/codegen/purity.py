@@ -46,7 +46,7 @@ def state_problem(
         ``(node, reason)``, or ``None`` when no function writes module state.
 
     Examples:
-        >>> tree = ast.parse("_H = []\ndef f(s):\n    _H.append(s)\n")
+        >>> tree = ast.parse("_H = []\\ndef f(s):\\n    _H.append(s)\\n")
         >>> node, why = state_problem(tree, {"_H"}, lambda n: False)
         >>> node.lineno, why.split(".")[0]
         (3, '`f` modifies the module-level variable `_H`')

@@ -136,7 +136,7 @@ def analysis_text(task: Any, feedback: list[dict[str, Any]]) -> str:
     Examples:
         >>> from lesr_torchrl.tasks import get_task
         >>> analysis_text(get_task("Swimmer-v5"), [])
-        'No candidate results for Swimmer-v5 were given, so there is nothing to analyse.\n'
+        'No candidate results for Swimmer-v5 were given, so there is nothing to analyse.\\n'
     """
     lines: list[str] = []
     if not feedback:
