@@ -65,8 +65,69 @@ def validate(request: dict[str, Any], emit: Any) -> None:
     rtol, atol = float(request["prefix_rtol"]), float(request["prefix_atol"])
     max_us = float(request["max_call_us"])
 
+    ns = _load(code, lines)
+    f, g = ns["revise_state"], ns["intrinsic_reward"]
+    state_before = module_state(ns, LOADER_NAMES)
+    timeout = float(request.get("phase_timeout_s", 1.0))
+
+    probes = sorted({0, n - 1})  # states the uninitialised-memory probe runs on
+    uninitialised(f, "revise_state", [(f"state {i} of {n}", states[i]) for i in probes], lines)
+
+    outs, f_us, length = _revise_pass(f, states, lines, rtol, atol, max_us)
+    labels = [f"state {i} of {n} (s = {fmt_state(states[i])})" for i in range(n)]
+    check_time("revise_state", f_us, max_us, lambda i: timed(f, states[i].copy()), labels)
+
+    rewards, g_us = _reward_pass(g, outs, states, lines, bound, max_us)
+    check_time("intrinsic_reward", g_us, max_us, lambda i: timed(g, outs[i].copy()), labels)
+    uninitialised(g, "intrinsic_reward", [(f"state {i} of {n}", outs[i]) for i in probes], lines)
+
+    _repeat_pass(ns, f, g, states, outs, rewards, lines)
+    assert length is not None
+
+    # Edge states: odd results are warnings, but a hang or a slow call is a rejection
+    # (training meets such states too).
+    warnings, edge_us = _edge_states(f, g, states, d, length, bound, timeout, max_us)
+
+    changed = [k for k, v in module_state(ns, LOADER_NAMES).items() if state_before.get(k) != v]
+    if changed:
+        raise Reject(
+            f"the functions changed the module-level variable `{changed[0]}` while being "
+            "called. They must keep no state between calls: a 'previous state', counter, "
+            "cache or history in a module-level variable breaks under batched envs and "
+            "across episodes. Compute every feature from the argument alone."
+        )
+
+    f_med, g_med = float(np.median(f_us)), float(np.median(g_us))
+    f_max, g_max = max(f_us + edge_us[0]), max(g_us + edge_us[1])
+    emit(
+        {
+            "phase": "main",
+            "ok": True,
+            "feature_dim": int(length),
+            "revise_state_us": f_med,
+            "intrinsic_reward_us": g_med,
+            "revise_state_max_us": f_max,
+            "intrinsic_reward_max_us": g_max,
+            "digest": digest(outs, rewards),
+            "warnings": warnings,
+        }
+    )
+
+    # Optional phase under an interval timer.
+    batched = False
+    extra_warnings: list[str] = []
+    with timer(timeout):
+        try:
+            batched = _is_batched(f, g, states, np.stack(outs), np.asarray(rewards))
+        except PhaseTimeout:
+            extra_warnings.append("the batched call (a 2-D array of states) took too long")
+    emit({"phase": "extra", "batched": bool(batched), "warnings": extra_warnings})
+
+
+def _load(code: str, lines: list[str]) -> dict[str, Any]:
+    """The module namespace, loaded restricted; a failure to load is a rejection."""
     try:
-        ns = exec_module(code)
+        return exec_module(code)
     except CodeRejected as err:
         raise Reject(err.reason, "static") from None
     except MemoryError:
@@ -77,14 +138,17 @@ def validate(request: dict[str, Any], emit: Any) -> None:
             "define constants and functions",
             "load",
         ) from None
-    f, g = ns["revise_state"], ns["intrinsic_reward"]
-    state_before = module_state(ns, LOADER_NAMES)
-    timeout = float(request.get("phase_timeout_s", 1.0))
 
-    probes = sorted({0, n - 1})  # states the uninitialised-memory probe runs on
-    uninitialised(f, "revise_state", [(f"state {i} of {n}", states[i]) for i in probes], lines)
 
-    # Pass 1: in order, timed.
+def _revise_pass(
+    f: Any, states: np.ndarray, lines: list[str], rtol: float, atol: float, max_us: float
+) -> tuple[list[np.ndarray], list[float], int | None]:
+    """Pass 1: ``revise_state`` on every state in order, timed, each output judged.
+
+    Returns:
+        The outputs, the per-call times in microseconds, and the output length.
+    """
+    n, d = states.shape
     outs: list[np.ndarray] = []
     f_us: list[float] = []
     length = None
@@ -148,9 +212,23 @@ def validate(request: dict[str, Any], emit: Any) -> None:
                 f"{where}; put s first: np.concatenate([s, features])"
             )
         outs.append(out)
-    labels = [f"state {i} of {n} (s = {fmt_state(states[i])})" for i in range(n)]
-    check_time("revise_state", f_us, max_us, lambda i: timed(f, states[i].copy()), labels)
+    return outs, f_us, length
 
+
+def _reward_pass(
+    g: Any,
+    outs: list[np.ndarray],
+    states: np.ndarray,
+    lines: list[str],
+    bound: float,
+    max_us: float,
+) -> tuple[list[float], list[float]]:
+    """``intrinsic_reward`` on every output of pass 1, timed, each reward judged.
+
+    Returns:
+        The rewards and the per-call times in microseconds.
+    """
+    n = states.shape[0]
     rewards: list[float] = []
     g_us: list[float] = []
     for i, u in enumerate(outs):
@@ -178,11 +256,21 @@ def validate(request: dict[str, Any], emit: Any) -> None:
         if not np.array_equal(arg, u):
             raise Reject(f"intrinsic_reward modifies its input in place on {where}; work on a copy")
         rewards.append(r)
-    check_time("intrinsic_reward", g_us, max_us, lambda i: timed(g, outs[i].copy()), labels)
-    uninitialised(g, "intrinsic_reward", [(f"state {i} of {n}", outs[i]) for i in probes], lines)
+    return rewards, g_us
 
-    # Pass 2: the same states in reverse order must give the same results (purity),
-    # with sets of strings iterated the other way round (their order is the hash seed's).
+
+def _repeat_pass(
+    ns: dict[str, Any],
+    f: Any,
+    g: Any,
+    states: np.ndarray,
+    outs: list[np.ndarray],
+    rewards: list[float],
+    lines: list[str],
+) -> None:
+    """Pass 2: the same states in reverse order must give the same results (purity),
+    with sets of strings iterated the other way round (their order is the hash seed's)."""
+    n = states.shape[0]
     reversed_sets = ReversedSets()
     ns["_getiter_"] = reversed_sets
     for i in reversed(range(n)):
@@ -214,46 +302,6 @@ def validate(request: dict[str, Any], emit: Any) -> None:
             )
 
     ns["_getiter_"] = iter
-    assert length is not None
-
-    # Edge states: odd results are warnings, but a hang or a slow call is a rejection
-    # (training meets such states too).
-    warnings, edge_us = _edge_states(f, g, states, d, length, bound, timeout, max_us)
-
-    changed = [k for k, v in module_state(ns, LOADER_NAMES).items() if state_before.get(k) != v]
-    if changed:
-        raise Reject(
-            f"the functions changed the module-level variable `{changed[0]}` while being "
-            "called. They must keep no state between calls: a 'previous state', counter, "
-            "cache or history in a module-level variable breaks under batched envs and "
-            "across episodes. Compute every feature from the argument alone."
-        )
-
-    f_med, g_med = float(np.median(f_us)), float(np.median(g_us))
-    f_max, g_max = max(f_us + edge_us[0]), max(g_us + edge_us[1])
-    emit(
-        {
-            "phase": "main",
-            "ok": True,
-            "feature_dim": int(length),
-            "revise_state_us": f_med,
-            "intrinsic_reward_us": g_med,
-            "revise_state_max_us": f_max,
-            "intrinsic_reward_max_us": g_max,
-            "digest": digest(outs, rewards),
-            "warnings": warnings,
-        }
-    )
-
-    # Optional phase under an interval timer.
-    batched = False
-    extra_warnings: list[str] = []
-    with timer(timeout):
-        try:
-            batched = _is_batched(f, g, states, np.stack(outs), np.asarray(rewards))
-        except PhaseTimeout:
-            extra_warnings.append("the batched call (a 2-D array of states) took too long")
-    emit({"phase": "extra", "batched": bool(batched), "warnings": extra_warnings})
 
 
 def _is_batched(f: Any, g: Any, states: Any, outs: Any, rewards: Any) -> bool:
