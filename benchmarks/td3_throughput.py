@@ -7,11 +7,21 @@ run on HalfCheetah-v5 with one torch thread; each round runs ``random`` uniform
 steps, then ``learn`` steps with one update per step, and only the learning phase is
 timed (env steps/s). Rounds are interleaved (plain, ours, ours stock, plain, ...) so
 that load changes on the machine hit every contender alike; the figure is the
-median over rounds. Evaluation is off in every contender.
+median over rounds. Evaluation is off in these rounds (``throughput_ratio``).
+
+What a user waits for is the whole run: the random phase, the learning phase and the
+evaluations. The whole-run rounds time both loops from start to end on one protocol
+(``--whole-steps`` env steps of which ``--whole-random`` random, an evaluation of
+``--whole-eval-episodes`` episodes every ``--whole-eval-every`` steps: by default the
+paper's protocol at 1/20 scale, 50k steps, 25k random, 10 episodes every 5k; quick:
+5k steps, 1k random, 10 episodes at the end, so that evaluation steps the env twice as
+often as training as in the paper), interleaved plain, ours, plain, ...;
+``whole_run_ratio`` is the plain loop's median wall time over ours (above 1: ours is
+faster).
 
     python benchmarks/td3_throughput.py --quick --json benchmarks/results/td3_throughput.json
 
-The headline (the ratio ours / plain) is printed last.
+The headline (``whole_run_ratio``, then the learning-phase ratio) is printed last.
 """
 
 from __future__ import annotations
@@ -273,6 +283,42 @@ def ours_td3(
     }
 
 
+def whole_run_times(
+    rounds: int, *, steps: int, random_steps: int, eval_every: int, eval_episodes: int
+) -> dict[str, list[float]]:
+    """Wall seconds of whole runs (env construction, random phase, learning, every
+    evaluation) of the plain loop and ours on one protocol, rounds interleaved."""
+    runs = {
+        "plain": lambda s: plain_td3(
+            steps=steps,
+            random_steps=random_steps,
+            seed=s,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+        ),
+        "ours": lambda s: ours_td3(
+            steps=steps,
+            random_steps=random_steps,
+            seed=s,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+            loss="fast",
+        ),
+    }
+    times: dict[str, list[float]] = {k: [] for k in runs}
+    for r in range(rounds):
+        for name, fn in runs.items():
+            start = time.perf_counter()
+            out = fn(r)
+            times[name].append(time.perf_counter() - start)
+            print(
+                f"whole run {r + 1}/{rounds}  {name}: {times[name][-1]:.1f} s "
+                f"(final eval {out['eval_curve'][-1][1]:.1f})",
+                flush=True,
+            )
+    return times
+
+
 def collect_rates(rounds: int = 3, n: int = 2000) -> dict[str, float]:
     """Milliseconds per env step of collection alone (no updates), HalfCheetah-v5.
 
@@ -400,6 +446,15 @@ def main(argv=None) -> int:
     p.add_argument("--random-steps", type=int, default=1000, help="untimed random steps per round")
     p.add_argument("--no-stock", action="store_true", help="skip the stock TD3Loss contender")
     p.add_argument("--no-updates", action="store_true", help="skip the update-only measurement")
+    p.add_argument("--no-whole", action="store_true", help="skip the whole-run rounds")
+    p.add_argument("--whole-steps", type=int, default=None, help="whole run: env steps")
+    p.add_argument("--whole-random", type=int, default=None, help="whole run: random steps")
+    p.add_argument(
+        "--whole-eval-every", type=int, default=None, help="whole run: steps between evals"
+    )
+    p.add_argument(
+        "--whole-eval-episodes", type=int, default=10, help="whole run: episodes per eval"
+    )
     args = p.parse_args(argv)
     rounds = args.rounds or (3 if args.quick else 5)
     learn = args.learn_steps or (1000 if args.quick else 5000)
@@ -444,6 +499,15 @@ def main(argv=None) -> int:
             + ", ".join(f"{k} {v:.3f}" for k, v in collect.items()),
             flush=True,
         )
+    whole = None
+    protocol = {
+        "steps": args.whole_steps or (5000 if args.quick else 50_000),
+        "random_steps": args.whole_random or (1000 if args.quick else 25_000),
+        "eval_every": args.whole_eval_every or (5000 if args.quick else 5000),
+        "eval_episodes": args.whole_eval_episodes,
+    }
+    if not args.no_whole:
+        whole = whole_run_times(max(2, rounds - 1) if args.quick else 3, **protocol)
     med = {k: median(v) for k, v in rates.items()}
     names = list(contenders)
     plain = med[names[0]]
@@ -465,9 +529,20 @@ def main(argv=None) -> int:
             "collect_only_ms_per_step": collect,
             "throughput_ratio": ratio,
             "stock_ratio": med.get(names[-1], float("nan")) / plain if len(names) > 2 else None,
+            "whole_run_protocol": protocol if whole else None,
+            "whole_run_s": whole,
+            "whole_run_median_s": {k: median(v) for k, v in whole.items()} if whole else None,
+            "whole_run_ratio": median(whole["plain"]) / median(whole["ours"]) if whole else None,
         },
     )
     print(f"\nthroughput_ratio (ours / plain, env steps/s while learning): {ratio:.3f}")
+    if whole:
+        print(
+            f"whole_run_ratio (plain / ours, wall time of a whole run: "
+            f"{protocol['steps']} steps, {protocol['random_steps']} random, "
+            f"{protocol['eval_episodes']} episodes every {protocol['eval_every']}): "
+            f"{median(whole['plain']) / median(whole['ours']):.3f}"
+        )
     return 0
 
 
