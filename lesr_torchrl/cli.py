@@ -47,13 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:
-        try:
-            module = importlib.import_module(f"lesr_torchrl.commands.{name}")
-        except ModuleNotFoundError as err:  # a command still being built
-            if err.name != f"lesr_torchrl.commands.{name}":
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(f"lesr_torchrl.commands.{name}").register(sub)
     for command in sub.choices.values():
         # -v after the subcommand too. Its own dest: a subcommand's namespace is copied
         # over the main one, so a shared dest would drop the count given before it.

@@ -1,4 +1,5 @@
-"""`lesr --help`, `lesr tasks` and `lesr prompt` answer at once and import nothing heavy."""
+"""`lesr --help`, `lesr tasks`, `lesr prompt` and the help of every command answer at once
+and import nothing heavy."""
 
 from __future__ import annotations
 
@@ -41,6 +42,8 @@ def _run(args: list[str]) -> tuple[float, subprocess.CompletedProcess]:
         ["prompt", "--task", "Swimmer-v5"],
         ["tasks", "--help"],
         ["prompt", "--help"],
+        ["run", "--help"],  # flags generated from SearchConfig, still at once
+        ["train", "--help"],
     ],
 )
 def test_commands_answer_fast(args):

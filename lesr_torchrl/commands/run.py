@@ -41,10 +41,28 @@ proposer (no network; the report says so).
 """
 
 
-def register(subparsers) -> argparse.ArgumentParser:
-    from lesr_torchrl.search import FEEDBACKS, METHODS, MODES, SearchConfig
+# SearchConfig fields without a flag: --preset and the LLM options below fill them.
+_EXCLUDED = ("preset", "llm_options")
+# Spellings kept from before the flags were generated from SearchConfig.
+_ALIASES = {
+    "samples": ("-K",),
+    "iterations": ("-I",),
+    "max_workers": ("--workers",),
+    "max_retries_per_slot": ("--max-retries",),
+    "candidate_timeout_s": ("--candidate-timeout",),
+    "heartbeat_timeout_s": ("--heartbeat-timeout",),
+    "train_overrides": ("--train-set",),
+    "task_files": ("--task-file",),
+}
 
-    d = SearchConfig()
+
+def register(subparsers) -> argparse.ArgumentParser:
+    from typing import get_args, get_type_hints
+
+    from lesr_torchrl.commands._flags import add_config_flags
+    from lesr_torchrl.search import EXECUTORS, FEEDBACKS, METHODS, MODES, PRESETS, SearchConfig
+    from lesr_torchrl.train import TrainConfig  # light: no torch at import
+
     parser = subparsers.add_parser(
         "run",
         help="run the LESR search (sample, train, feedback, select, final evaluation)",
@@ -59,110 +77,18 @@ def register(subparsers) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     a = parser.add_argument
-    a("--task", default=None, metavar="ID", help=f"task id, see `lesr tasks` (default: {d.task})")
     a(
         "--preset",
-        choices=("smoke", "quick", "paper"),
+        choices=tuple(PRESETS),
         default="quick",
         help="budget preset (default: quick; see below)",
     )
     a(
-        "--method",
-        choices=METHODS,
+        "--resume",
         default=None,
-        help=f"lesr, or eureka: the reward-only baseline (default: {d.method})",
-    )
-    a(
-        "-K",
-        "--samples",
-        type=int,
-        default=None,
-        metavar="K",
-        help="answers per iteration (default: the preset's)",
-    )
-    a(
-        "-I",
-        "--iterations",
-        type=int,
-        default=None,
-        metavar="I",
-        help="feedback iterations (default: the preset's)",
-    )
-    a(
-        "--n-small",
-        type=float,
-        default=None,
-        metavar="STEPS",
-        help="training steps per candidate during the search (default: the preset's)",
-    )
-    a(
-        "--n-final",
-        type=float,
-        default=None,
-        metavar="STEPS",
-        help="training steps of the final evaluation (default: the preset's)",
-    )
-    a(
-        "--seeds",
-        type=int,
-        nargs="+",
-        default=None,
-        metavar="SEED",
-        help="seeds of the final evaluation (default: the preset's)",
-    )
-    a(
-        "--search-seed",
-        type=int,
-        default=None,
-        metavar="SEED",
-        help=f"seed every candidate trains with during the search (default: {d.search_seed})",
-    )
-    a(
-        "--algo",
-        choices=("td3", "sac", "ppo"),
-        default=None,
-        help=f"RL algorithm of every training (default: {d.algo})",
-    )
-    a(
-        "--feedback",
-        choices=FEEDBACKS,
-        default=None,
-        help="what the analysis prompt shows: lipschitz (LC), return (DR), spectral (SN), "
-        f"none (w/o LC) (default: {d.feedback})",
-    )
-    a(
-        "--no-feedback",
-        action="store_true",
-        default=None,
-        help=f"the w/o FB ablation: one iteration of {d.no_feedback_samples} answers",
-    )
-    a(
-        "--intrinsic-weight",
-        type=float,
-        default=None,
-        metavar="W",
-        help="w of r + w * r_i (default: the task's, 0.02 MuJoCo, 0.2 robotics)",
-    )
-    a(
-        "--mode",
-        choices=MODES,
-        default=None,
-        help="what candidates train with: lesr, no_intrinsic (w/o IR), no_state (w/o SR), "
-        f"intrinsic_only (w/o ER), drop_source (default: {d.mode})",
-    )
-    a(
-        "--final-mode",
-        choices=MODES,
-        default=None,
-        help="mode of the best pair's final training (default: --mode; intrinsic_only is "
-        "the paper's Directly Intrinsic)",
-    )
-    a(
-        "--llm",
-        default=None,
-        metavar="SPEC",
-        help="anthropic, offline, replay:PATH or openai (default: anthropic if "
-        "ANTHROPIC_API_KEY is set, else offline)",
+        metavar="DIR",
+        help="continue an interrupted run as its config.json says; only --llm, --model, "
+        "--base-url and --max-llm-tokens may change",
     )
     a("--model", default=None, help="LLM model id (default: the backend's)")
     a("--base-url", default=None, metavar="URL", help="LLM API base URL (default: the backend's)")
@@ -173,100 +99,21 @@ def register(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="token budget of the whole run; a request past it is refused (default: none)",
     )
-    a(
-        "--executor",
-        choices=("local", "ray", "inline"),
-        default=None,
-        help=f"where candidates train (default: {d.executor})",
-    )
-    a(
-        "--workers",
-        type=int,
-        default=None,
-        metavar="N",
-        help="concurrent local workers (default: the number of cores)",
-    )
-    a(
-        "--ray-address",
-        default=None,
-        metavar="ADDR",
-        help="Ray cluster to connect to (default: start a local Ray)",
-    )
-    a(
-        "--num-cpus",
-        type=float,
-        default=None,
-        help=f"CPUs per candidate on Ray (default: {d.num_cpus:g})",
-    )
-    a(
-        "--num-gpus",
-        type=float,
-        default=None,
-        help=f"GPUs per candidate on Ray (default: {d.num_gpus:g})",
-    )
-    a(
-        "--max-retries",
-        type=int,
-        default=None,
-        metavar="N",
-        help=f"follow-ups an invalid answer gets before its slot is given up (default: "
-        f"{d.max_retries_per_slot})",
-    )
-    a(
-        "--candidate-timeout",
-        type=float,
-        default=None,
-        metavar="SECONDS",
-        help="wall-clock limit of one training; 0 for none (default: from its budget, 5x "
-        "the time at 130 steps/s, at least 600 s)",
-    )
-    a(
-        "--heartbeat-timeout",
-        type=float,
-        default=None,
-        metavar="SECONDS",
-        help="stop a training whose worker reports no progress for this long, recorded as "
-        f"hung (default: {d.heartbeat_timeout_s:g})",
-    )
-    a(
-        "--worker-memory-mb",
-        type=float,
-        default=None,
-        metavar="MIB",
-        help=f"resident-memory limit of each training (default: {d.worker_memory_mb:g})",
-    )
-    a(
-        "--train-set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a TrainConfig field for every training, e.g. eval_every=5000 (repeatable)",
-    )
-    a(
-        "--task-file",
-        action="append",
-        default=[],
-        metavar="PATH",
-        help="register the tasks of a TOML/JSON task file first (repeatable)",
-    )
-    a(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="the run directory (default: runs/<task>-<stamp>); refused if it holds a run",
-    )
-    a(
-        "--runs-root",
-        default=None,
-        metavar="DIR",
-        help=f"where new runs go (default: {d.runs_root})",
-    )
-    a(
-        "--resume",
-        default=None,
-        metavar="DIR",
-        help="continue an interrupted run as its config.json says; only --llm, --model, "
-        "--base-url and --max-llm-tokens may change",
+    add_config_flags(
+        parser.add_argument_group("the search (SearchConfig)"),
+        SearchConfig,
+        exclude=_EXCLUDED,
+        aliases=_ALIASES,
+        choices={
+            "method": METHODS,
+            "feedback": FEEDBACKS,
+            "mode": MODES,
+            "final_mode": MODES,
+            "executor": EXECUTORS,
+            "algo": get_args(get_type_hints(TrainConfig)["algo"]),
+        },
+        shown=dict.fromkeys(PRESETS["quick"], "the preset's"),
+        helps={"task_files": "TOML/JSON task files whose tasks are registered first"},
     )
     parser.set_defaults(func=run)
     # What each option is when not given, to tell which ones --resume would ignore.
@@ -277,7 +124,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 # The options --resume accepts besides the directory (the LLM may change on resume).
 _RESUME_OPTIONS = {
     *("resume", "llm", "model", "base_url", "max_llm_tokens"),
-    *("func", "command", "verbose", "_defaults"),  # argparse's own
+    *("func", "command", "verbose", "verbose_after", "_defaults"),  # argparse's own
 }
 
 
@@ -293,58 +140,13 @@ def _llm_options(args: argparse.Namespace) -> dict:
     }
 
 
-def _value(text: str):
-    import json
-
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
-
-
 def config_from_args(args: argparse.Namespace):
     """The :class:`~lesr_torchrl.search.SearchConfig` the options describe."""
+    from lesr_torchrl.commands._flags import config_kwargs
     from lesr_torchrl.search import SearchConfig
 
-    train = {}
-    for item in args.train_set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--train-set {item!r} must be KEY=VALUE")
-        train[key.strip()] = _value(value.strip())
-    llm_options = _llm_options(args)
-    return SearchConfig.from_preset(
-        args.preset,
-        task=args.task,
-        method=args.method,
-        samples=args.samples,
-        iterations=args.iterations,
-        n_small=None if args.n_small is None else int(args.n_small),
-        n_final=None if args.n_final is None else int(args.n_final),
-        seeds=args.seeds,
-        search_seed=args.search_seed,
-        algo=args.algo,
-        feedback=args.feedback,
-        no_feedback=args.no_feedback,
-        intrinsic_weight=args.intrinsic_weight,
-        mode=args.mode,
-        final_mode=args.final_mode,
-        llm=args.llm,
-        llm_options=llm_options or None,
-        executor=args.executor,
-        max_workers=args.workers,
-        ray_address=args.ray_address,
-        num_cpus=args.num_cpus,
-        num_gpus=args.num_gpus,
-        max_retries_per_slot=args.max_retries,
-        candidate_timeout_s=args.candidate_timeout,
-        heartbeat_timeout_s=args.heartbeat_timeout,
-        worker_memory_mb=args.worker_memory_mb,
-        out=args.out,
-        runs_root=args.runs_root,
-        train_overrides=train or None,
-        task_files=args.task_file or None,
-    )
+    given = config_kwargs(args, SearchConfig, exclude=_EXCLUDED)
+    return SearchConfig.from_preset(args.preset, llm_options=_llm_options(args) or None, **given)
 
 
 def _ignored_with_resume(args: argparse.Namespace, parser_defaults: dict) -> list[str]:

@@ -25,60 +25,20 @@ examples:
   lesr train --task HalfCheetah-v5 --loss stock                 torchrl's TD3Loss unchanged
 """
 
-# Fields given their own option names (or handled by the command itself).
-_SKIP = {"algo", "steps", "seed", "log_dir", "memory_limit_mb"}
+# TrainConfig fields without a flag: --seeds, --out and --worker-memory-mb set them.
+_EXCLUDED = ("seed", "log_dir", "memory_limit_mb")
+# Allowed values of the fields annotated ``str``.
+_CHOICES = {
+    "mode": ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"),
+    "lipschitz_mode": ("reward", "return", "spectral"),
+}
 # Each seed trains in a child process watched from here (see lesr_torchrl.executors).
 _HEARTBEAT_S = 300.0
 _MEMORY_MB = 8192.0
-# Types of the fields whose default is None (the algorithm's reference default).
-_NONE_TYPES = {
-    "intrinsic_weight": float,
-    "random_steps": int,
-    "batch_size": int,
-    "hidden": int,
-    "lr": float,
-    "eval_episodes": int,
-    "time_limit_s": float,
-    "call_limit_s": float,
-}
-_CHOICES = {
-    "loss": ("fast", "stock"),
-    "logger": ("csv", "tensorboard", "wandb", "none"),
-    "lipschitz_mode": ("reward", "return", "spectral"),
-    "mode": ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"),
-}
-
-
-def _field_help(doc: str) -> dict[str, str]:
-    """``name -> text`` from the ``Args:`` block of a Google-style docstring, as plain
-    text (the docstring's ``literal`` and :role:`x` markup removed)."""
-    helps: dict[str, str] = {}
-    name = None
-    in_args = False
-    for line in doc.splitlines():
-        if line.strip() == "Args:":
-            in_args = True
-            continue
-        if not in_args:
-            continue
-        m = re.match(r"^        (\w+): (.*)$", line)
-        if m:
-            name = m.group(1)
-            helps[name] = m.group(2).strip()
-        elif name and line.startswith("            "):
-            helps[name] += " " + line.strip()
-        elif line.strip():
-            break
-    return {k: _plain(v).replace("%", "%%") for k, v in helps.items()}
-
-
-def _plain(text: str) -> str:
-    """RST inline markup as plain text: ``x`` -> x, :class:`~a.B` -> B."""
-    text = re.sub(r":\w+:`~?([^`]*?)`", lambda m: m.group(1).rsplit(".", 1)[-1], text)
-    return text.replace("``", "")
 
 
 def register(subparsers) -> argparse.ArgumentParser:
+    from lesr_torchrl.commands._flags import add_config_flags
     from lesr_torchrl.train import TrainConfig  # light: no torch at import
 
     parser = subparsers.add_parser(
@@ -99,8 +59,6 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="an LLM answer or a .py module defining revise_state and intrinsic_reward "
         "(checked first); omit for the baseline",
     )
-    parser.add_argument("--algo", choices=("td3", "sac", "ppo"), default="td3")
-    parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per seed")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds to train")
     parser.add_argument(
         "--out", metavar="DIR", help="output directory (default: runs/train-<task>-<stamp>)"
@@ -135,39 +93,14 @@ def register(subparsers) -> argparse.ArgumentParser:
         help=f"resident-memory limit of each seed's process (default: {_MEMORY_MB:g})",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    helps = _field_help(TrainConfig.__doc__ or "")
-    group = parser.add_argument_group("training hyperparameters (TrainConfig)")
-    for f in dataclasses.fields(TrainConfig):
-        if f.name in _SKIP:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        text = helps.get(f.name, "")
-        default = f.default
-        if isinstance(default, bool):
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
-            continue
-        kind = _NONE_TYPES.get(f.name) if default is None else type(default)
-        kwargs = {"type": kind, "default": None, "help": f"{text} (default: {default})"}
-        if f.name == "hidden":
-            kwargs["nargs"] = "+"
-        if f.name in _CHOICES:
-            kwargs["choices"] = _CHOICES[f.name]
-        group.add_argument(flag, **kwargs)
+    add_config_flags(
+        parser.add_argument_group("training hyperparameters (TrainConfig)"),
+        TrainConfig,
+        exclude=_EXCLUDED,
+        choices=_CHOICES,
+    )
     parser.set_defaults(func=run)
     return parser
-
-
-def _overrides(args: argparse.Namespace) -> dict:
-    from lesr_torchrl.train import TrainConfig
-
-    out = {}
-    for f in dataclasses.fields(TrainConfig):
-        if f.name in _SKIP:
-            continue
-        value = getattr(args, f.name, None)
-        if value is not None:
-            out[f.name] = tuple(value) if f.name == "hidden" else value
-    return out
 
 
 def _fail(console, message: str) -> int:
@@ -206,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from rich.table import Table
 
+    from lesr_torchrl.commands._flags import config_kwargs
     from lesr_torchrl.executors import LocalExecutor, TaskFailure, run_candidate
     from lesr_torchrl.results import CandidateResult
     from lesr_torchrl.tasks import get_task, load_task_file
@@ -227,12 +161,11 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not value > 0:
             return _fail(console, f"--{name.replace('_', '-')} {value:g}: must be > 0")
-    overrides = _overrides(args)
-    overrides["memory_limit_mb"] = args.worker_memory_mb
+    given = config_kwargs(args, TrainConfig, exclude=_EXCLUDED)
     configs = []
     for seed in args.seeds:
         try:
-            configs.append(TrainConfig(algo=args.algo, steps=args.steps, seed=seed, **overrides))
+            configs.append(TrainConfig(**given, seed=seed, memory_limit_mb=args.worker_memory_mb))
         except ValueError as err:
             message = _flag_message(str(err).replace("TrainConfig.", "--"))
             return _fail(console, message.replace("--seed ", "--seeds ", 1))
@@ -285,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     with Progress(*columns, console=console, disable=args.no_progress) as bar:
         tids = [
             bar.add_task(
-                f"{task.id} {args.algo} seed {cfg.seed}", total=args.steps, rate=0.0, score="-"
+                f"{task.id} {cfg.algo} seed {cfg.seed}", total=cfg.steps, rate=0.0, score="-"
             )
             for cfg in configs
         ]
@@ -319,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
                 )
     ordered = [results[i] for i in range(len(configs))]
     table = Table(
-        title=f"{task.id} · {args.algo} · {'pair ' + args.code if args.code else 'baseline'}"
+        title=f"{task.id} · {configs[0].algo} · {'pair ' + args.code if args.code else 'baseline'}"
     )
     for col in ("seed", "status", "score", "steps", "wall time (s)"):
         table.add_column(col, justify="right")
@@ -332,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
     Console().print(table)
     summary = {
         "task": task.id,
-        "algo": args.algo,
+        "algo": configs[0].algo,
         "code": args.code,
         "seeds": list(args.seeds),
         "scores": [r.score for r in ordered],
