@@ -18,13 +18,15 @@ import math
 import os
 import platform
 import time
-from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import _common
 
+from lesr_torchrl import rundir
+from lesr_torchrl.results import mean_std
 from lesr_torchrl.tasks import PAPER_TASK_IDS
 
 __all__ = [
@@ -198,11 +200,11 @@ def search_cell(
 
     for other in args.reuse:
         done = other / "runs" / f"{task}-{label}"
-        if (done / "final" / "summary.json").exists():
+        if (rundir.final_dir(done) / rundir.SUMMARY).exists():
             return read_run(done)
     run_dir = args.out / "runs" / f"{task}-{label}"
-    if not (run_dir / "final" / "summary.json").exists():
-        if (run_dir / "config.json").exists():
+    if not (rundir.final_dir(run_dir) / rundir.SUMMARY).exists():
+        if (run_dir / rundir.CONFIG).exists():
             resume(run_dir)
         else:
             train_overrides = {**plan.train_overrides, **overrides.pop("train_overrides", {})}
@@ -229,28 +231,28 @@ def search_cell(
 def read_run(run_dir: Path) -> dict[str, Any]:
     """The figures of a finished search directory."""
     run_dir = Path(run_dir)
-    final = _read(run_dir / "final" / "summary.json")
-    best = _read(run_dir / "best" / "summary.json")
-    code_path = run_dir / "best" / "code.py"
+    final = _read(rundir.final_dir(run_dir) / rundir.SUMMARY)
+    best = _read(rundir.best_dir(run_dir) / rundir.SUMMARY)
+    code_path = rundir.best_dir(run_dir) / rundir.CODE
     candidates = []
-    for result in sorted(run_dir.glob("iter_*/cand_*/result.json")):
+    for result in sorted(run_dir.glob(f"iter_*/cand_*/{rundir.RESULT}")):
         r = json.loads(result.read_text())
         candidates.append(
             {
-                "iteration": int(result.parent.parent.name.split("_")[1]),
-                "sample": int(result.parent.name.split("_")[1]),
+                "iteration": rundir.name_index(result.parent.parent.name),
+                "sample": rundir.name_index(result.parent.name),
                 "score": r.get("score"),
                 "status": r.get("status"),
             }
         )
     return {
         "run_dir": str(run_dir),
-        "config": _read(run_dir / "config.json"),
+        "config": _read(run_dir / rundir.CONFIG),
         "final": final,
         "best": best,
         "best_code": code_path.read_text() if code_path.exists() else None,
         "candidates": candidates,
-        "n_requests": _count_lines(run_dir / "llm_transcript.jsonl"),
+        "n_requests": _count_lines(run_dir / rundir.TRANSCRIPT),
     }
 
 
@@ -272,7 +274,8 @@ def train_cells(
         One CandidateResult dict per job, in order.
     """
     from lesr_torchrl.codegen import check_code
-    from lesr_torchrl.executors import make_executor, run_candidate
+    from lesr_torchrl.executors import make_executor
+    from lesr_torchrl.jobs import TrainJob, run_candidate
     from lesr_torchrl.tasks import get_task
 
     root.mkdir(parents=True, exist_ok=True)
@@ -294,11 +297,10 @@ def train_cells(
                         f"{job['name']}: the code was rejected ({verdict.stage}): {verdict.reason}"
                     )
                 checked_by_code[key] = verdict.checked
-            checked = asdict(checked_by_code[key])
+            checked = checked_by_code[key]
         todo.append(i)
-        payloads.append(
-            {"payload": {"task": job["task"], "checked": checked, "config": dict(job["config"])}}
-        )
+        train_job = TrainJob(task=job["task"], config=dict(job["config"]), checked=checked)
+        payloads.append({"payload": train_job.to_dict()})
     if todo:
         executor = make_executor(
             args.executor, max_workers=args.max_workers, ray_address=args.ray_address
@@ -316,7 +318,7 @@ def run_wall_time(run_dir: str | Path) -> float:
     """Seconds from a search's first to its last event (its own wall time)."""
     import datetime as dt
 
-    path = Path(run_dir) / "events.jsonl"
+    path = Path(run_dir) / rundir.EVENTS
     if not path.exists():
         return 0.0
     times = [json.loads(line)["time"] for line in path.read_text().splitlines() if line.strip()]
@@ -327,7 +329,7 @@ def run_wall_time(run_dir: str | Path) -> float:
 
 
 def _read(path: Path) -> dict[str, Any]:
-    return json.loads(path.read_text()) if path.exists() else {}
+    return rundir.read_json(path, default={})
 
 
 def _count_lines(path: Path) -> int:
@@ -335,15 +337,6 @@ def _count_lines(path: Path) -> int:
 
 
 # --------------------------------------------------------------------------- cells
-
-
-def mean_std(values: Iterable[float]) -> tuple[float, float]:
-    """Mean and population std over the finite values (the search's convention)."""
-    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    if not vals:
-        return float("nan"), float("nan")
-    m = sum(vals) / len(vals)
-    return m, math.sqrt(sum((v - m) ** 2 for v in vals) / len(vals))
 
 
 def improvement(ours: float, baseline: float, metric: str) -> float:

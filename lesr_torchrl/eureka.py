@@ -50,17 +50,22 @@ from typing import Any
 import numpy as np
 
 from lesr_torchrl.codegen.types import CodeRejected
+from lesr_torchrl.llm._common import BaseLLM
+from lesr_torchrl.llm.base import Completion, Request
+from lesr_torchrl.prompts.builders import read_template, task_fields
 from lesr_torchrl.tasks.base import Task
 
 __all__ = [
     "EUREKA_INTRINSIC_WEIGHT",
     "EUREKA_MODE",
     "REWARD_FUNCTION",
+    "OfflineRewardWriter",
     "RewardCodeRejected",
     "component_statistics",
     "eureka_answer_to_pair",
     "eureka_feedback_prompt",
     "eureka_initial_prompt",
+    "eureka_retry_prompt",
     "extract_reward_code",
     "offline_reward_answer",
 ]
@@ -74,7 +79,6 @@ EUREKA_INTRINSIC_WEIGHT = 1.0
 # The function the LLM writes.
 REWARD_FUNCTION = "compute_reward"
 
-_TEMPLATE_DIR = Path(__file__).parent / "prompts" / "templates"
 _STATS = ("mean", "std", "min", "max")
 _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[ \t]*\n(.*?)```", re.S)
 
@@ -136,7 +140,8 @@ def eureka_initial_prompt(task: Task, *, template_dir: str | Path | None = None)
         >>> "compute_reward" in prompt and "with 8 dimensions" in prompt
         True
     """
-    return _template("eureka_initial.txt", template_dir).substitute(_task_fields(task))
+    template = Template(read_template("eureka_initial.txt", template_dir))
+    return template.substitute(task_fields(task, style="reward"))
 
 
 def eureka_feedback_prompt(
@@ -180,7 +185,7 @@ def eureka_feedback_prompt(
     blocks = [_candidate_block(i, c) for i, c in enumerate(candidates)]
     ranked = [c for c in candidates if _finite(c.get("score"))]
     best = max(ranked, key=lambda c: float(c["score"])) if ranked else candidates[0]
-    fields = _task_fields(task)
+    fields = task_fields(task, style="reward")
     fields.update(
         sample_count=len(candidates),
         state_source=state_source,
@@ -188,45 +193,31 @@ def eureka_feedback_prompt(
         best_score=_num(best.get("score")),
         best_code=reward_source(str(best.get("code", ""))).strip(),
     )
-    return _template("eureka_feedback.txt", template_dir).substitute(fields)
+    return Template(read_template("eureka_feedback.txt", template_dir)).substitute(fields)
 
 
-def _template(name: str, template_dir: str | Path | None) -> Template:
-    folder = Path(template_dir or os.environ.get("LESR_PROMPT_DIR") or _TEMPLATE_DIR)
-    path = folder / name
-    if not path.exists():  # an override folder may hold only the LESR templates
-        path = _TEMPLATE_DIR / name
-    return Template(path.read_text())
+# The follow-up to a rejected reward function.
+_RETRY = """Your previous answer could not be used:
+{reason}
+
+Please answer again with one corrected ```python code block that defines
+`compute_reward(s)`. Only `numpy` and `math` may be imported. `s` is the
+{total_dim}-dimensional NumPy state; return a tuple `(total, components)` where
+`total` is one finite float and `components` a dict mapping each term's name to its
+finite float value."""
 
 
-def _task_fields(task: Task) -> dict[str, Any]:
-    metric = (
-        "the success rate over evaluation episodes"
-        if task.metric == "success"
-        else "the mean return of the environment's own reward over evaluation episodes"
-    )
-    hint = (
-        "\nThe agent should first learn to coordinate its own body and then use it to "
-        "reach the goal; a reward that guides both stages helps.\n"
-        if task.goal_hint
-        else ""
-    )
-    return {
-        "task_description": task.description,
-        "total_dim": task.source_dim,
-        "last_index": task.source_dim - 1,
-        "detail_content": _detail_content(task),
-        "goal_hint": hint,
-        "metric_text": metric,
-    }
+def eureka_retry_prompt(task: Task, reason: str) -> str:
+    """The follow-up message when a reward function is rejected: the reason, quoted.
 
-
-def _detail_content(task: Task) -> str:
-    lines = []
-    for dim in task.dims:
-        unit = f" ({dim.unit})" if dim.unit else ""
-        lines.append(f"- `s[{dim.index}]`: {dim.description}{unit}")
-    return "\n".join(lines)
+    Examples:
+        >>> from lesr_torchrl.tasks import get_task
+        >>> text = eureka_retry_prompt(get_task("Swimmer-v5"), "no code block")
+        >>> "> no code block" in text and "8-dimensional" in text
+        True
+    """
+    quoted = "\n".join(f"> {line}" for line in reason.strip().splitlines())
+    return _RETRY.format(reason=quoted, total_dim=task.source_dim)
 
 
 def _candidate_block(i: int, cand: Mapping[str, Any]) -> str:
@@ -565,3 +556,80 @@ def offline_reward_answer(
         f"The reward combines {', '.join(terms)} (offline writer, round {iteration}, sample "
         f"{sample}).\n\n```python\n{code}\n```\n"
     )
+
+
+class OfflineRewardWriter(BaseLLM):
+    """The offline proposer of the EUREKA-style baseline (``--llm offline``): it
+    answers every request with an :func:`offline_reward_answer`, the analysis too.
+
+    It records as the LESR offline proposer does (backend ``offline``, model
+    ``offline-proposer``, the seed as its parameter), so a transcript replays the
+    same under either. The task comes from ``meta["task"]`` (a
+    :class:`~lesr_torchrl.tasks.base.Task` or its ``to_dict()``), else from
+    ``meta["task_id"]``.
+
+    Args:
+        seed: recorded with every answer (the answers depend on the task, the
+            iteration, the sample and the feedback).
+        transcript: transcript path to append to.
+        max_llm_tokens: token budget (no request spends any).
+
+    Examples:
+        >>> writer = OfflineRewardWriter()
+        >>> req = Request(messages=({"role": "user", "content": "..."},),
+        ...               meta={"task_id": "Swimmer-v5", "iteration": 0, "sample": 1})
+        >>> "def compute_reward(s):" in writer.complete(req).text
+        True
+    """
+
+    name = "offline"
+
+    def __init__(
+        self,
+        *,
+        seed: int = 0,
+        transcript: str | os.PathLike[str] | None = None,
+        max_llm_tokens: int | None = None,
+    ) -> None:
+        super().__init__(
+            model="offline-proposer",
+            params={"seed": int(seed)},
+            transcript=transcript,
+            max_llm_tokens=max_llm_tokens,
+        )
+        self.seed = int(seed)
+
+    def _estimate_tokens(self, request: Request) -> int:
+        return 0  # no tokens are spent
+
+    def _complete(self, request: Request) -> Completion:
+        from lesr_torchrl.llm.offline import OFFLINE_MARKER
+
+        meta = request.meta
+        text = offline_reward_answer(
+            _request_task(meta),
+            sample=int(meta.get("sample", 0)),
+            iteration=int(meta.get("iteration", 0)),
+            feedback=meta.get("feedback") or None,
+        )
+        return Completion(
+            text=f"{OFFLINE_MARKER}\n{text}",
+            model=self.model,
+            usage={"input_tokens": 0, "output_tokens": 0},
+            stop_reason="end_turn",
+        )
+
+
+def _request_task(meta: Mapping[str, Any]) -> Task:
+    task = meta.get("task")
+    if isinstance(task, Mapping):
+        return Task.from_dict(dict(task))
+    if task is not None:
+        return task
+    if not meta.get("task_id"):
+        from lesr_torchrl.llm.base import PermanentLLMError
+
+        raise PermanentLLMError("the offline reward writer needs meta['task'] or meta['task_id']")
+    from lesr_torchrl.tasks import get_task
+
+    return get_task(str(meta["task_id"]))

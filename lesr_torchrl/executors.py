@@ -1,17 +1,18 @@
-"""Where candidate trainings execute: local worker processes, Ray tasks, or inline.
+"""Where calls execute: local worker processes, Ray tasks, or inline.
 
 All three executors share one method, ``map(fn, list_of_kwargs)``, which calls
 ``fn(**kwargs)`` for every entry and yields ``(index, result)`` pairs in completion
 order. A call that could not produce a result (the worker was killed, ran out of
 memory, segfaulted, raised, went silent, or passed its wall-clock limit) yields a
-:class:`TaskFailure` in place of the result, so one bad candidate never stops the
+:class:`TaskFailure` in place of the result, so one bad call never stops the
 others.
 
 Local workers are also watched while they run: a worker that sends no message for
 ``heartbeat_s`` (the trainer reports after every collector batch and every few
 hundred evaluation steps) is killed as hung, and one whose resident memory passes
-``memory_mb`` is killed as out of memory. Both limits are off unless given. The function the search runs is :func:`run_candidate` (plain dict in, plain
-dict out), the same in every executor.
+``memory_mb`` is killed as out of memory. Both limits are off unless given. The
+function a training runs is :func:`lesr_torchrl.jobs.run_candidate` (plain dict in,
+plain dict out), the same in every executor.
 
 Progress: when ``map`` is given ``on_progress``, ``fn`` is called with an extra
 ``progress`` keyword, a callable taking one dict; every dict it receives reaches
@@ -41,7 +42,6 @@ __all__ = [
     "RayExecutor",
     "TaskFailure",
     "make_executor",
-    "run_candidate",
 ]
 
 _log = logging.getLogger(__name__)
@@ -73,35 +73,6 @@ class TaskFailure:
     kind: str
     error: str
     exitcode: int | None = None
-
-    def to_result(self, task: str, config: dict[str, Any], curve: Sequence[tuple[int, float]] = ()):
-        """The result record of the training that ended so: status ``timeout`` for a
-        wall-clock limit or a silent worker, else ``failed``; ``curve`` (the points the
-        worker reported before it ended) kept, and the score taken from it as
-        :func:`~lesr_torchrl.train.train` would.
-
-        Examples:
-            >>> r = TaskFailure("hung", "hung: no progress").to_result("Swimmer-v5", {}, [(5, 2.0)])
-            >>> r.status, r.steps, r.score
-            ('timeout', 5, 2.0)
-        """
-        from lesr_torchrl.results import CandidateResult
-
-        curve = [(int(step), float(score)) for step, score in curve]
-        result = CandidateResult(
-            task=task,
-            algo=str(config.get("algo", "")),
-            seed=int(config.get("seed", 0) or 0),
-            status="timeout" if self.kind in ("timeout", "hung") else "failed",
-            error=self.error,
-            eval_curve=curve,
-            steps=curve[-1][0] if curve else 0,
-            config=dict(config),
-        )
-        if curve:
-            last = [score for _, score in curve][-int(config.get("score_last", 5)) :]
-            result.score = sum(last) / len(last)
-        return result
 
 
 class InlineExecutor:
@@ -567,97 +538,3 @@ def make_executor(
     if kind == "inline":
         return InlineExecutor()
     raise ValueError(f"unknown executor {kind!r}; use one of: local, ray, inline")
-
-
-def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | None = None) -> dict:
-    """Train one candidate (or the baseline) and return its result record as a dict.
-
-    The one task function of every executor: plain values in and out, so it crosses
-    a process or a Ray task unchanged. Never raises: any failure, including one in
-    an import, comes back as a result with ``status="failed"`` and the error text.
-
-    Args:
-        payload: ``task`` (id), ``task_files`` (task files to register first, for
-            custom tasks), ``task_def`` (optional: the task's ``Task.to_dict()``,
-            registered first, for a task the driver registered in its own process),
-            ``checked`` (the fields of a
-            :class:`~lesr_torchrl.codegen.types.CheckedCode`, or ``None`` for the
-            baseline), ``config`` (fields of :class:`~lesr_torchrl.train.TrainConfig`),
-            ``reward_components`` (also compute the EUREKA-style statistics of each
-            reward component of the code, stored in
-            ``episode_stats["reward_components"]``).
-        progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
-            while training, and with ``{"eval": [step, score]}`` after each
-            evaluation (what the driver keeps as the curve should the worker die).
-
-    Examples:
-        >>> out = run_candidate({"task": "no-such-task", "checked": None, "config": {}})
-        >>> out["status"]
-        'failed'
-    """
-    from lesr_torchrl.results import CandidateResult
-
-    config_fields = dict(payload.get("config") or {})
-    try:
-        from lesr_torchrl.codegen.types import CheckedCode
-        from lesr_torchrl.tasks import get_task, load_task_file
-        from lesr_torchrl.train import TrainConfig, train
-
-        for path in payload.get("task_files") or ():
-            load_task_file(path, overwrite=True)
-        if payload.get("task_def"):
-            # A task registered in the driver's process only (register_task).
-            from lesr_torchrl.tasks import register_task
-            from lesr_torchrl.tasks.base import Task
-
-            register_task(Task.from_dict(payload["task_def"]), overwrite=True)
-        task = get_task(payload["task"])
-        checked = payload.get("checked")
-        code = CheckedCode(**_tupled(checked)) if checked else None
-        config = TrainConfig(**config_fields)
-        report = on_eval = None
-        if progress is not None:
-
-            def report(step, total, steps_per_s, last_score) -> None:
-                progress({"steps": step, "total": total, "sps": steps_per_s, "score": last_score})
-
-            def on_eval(step: int, score: float) -> None:
-                progress({"eval": [int(step), float(score)]})
-
-        result = train(task, code, config, progress=report, on_eval=on_eval)
-        if payload.get("reward_components") and code is not None:
-            result.episode_stats["reward_components"] = _reward_components(task, code.code)
-        return result.to_dict()
-    except Exception:
-        return CandidateResult(
-            task=str(payload.get("task")),
-            algo=str(config_fields.get("algo", "")),
-            seed=int(config_fields.get("seed", 0) or 0),
-            status="failed",
-            error=traceback.format_exc(),
-        ).to_dict()
-
-
-def _reward_components(task, code: str) -> dict[str, Any]:
-    """EUREKA's feedback numbers: each reward component's statistics on the states
-    of a short random-policy rollout; an error text if the code fails on them."""
-    from lesr_torchrl.eureka import component_statistics
-    from lesr_torchrl.tasks import sample_source_states
-
-    try:
-        return component_statistics(code, sample_source_states(task, n=256, seed=0))
-    except Exception as err:  # the generated code's failure is feedback, not a crash
-        return {
-            "error": {
-                "mean": float("nan"),
-                "std": float("nan"),
-                "min": float("nan"),
-                "max": float("nan"),
-                "text": str(err),
-            }
-        }
-
-
-def _tupled(fields: dict[str, Any]) -> dict[str, Any]:
-    # JSON turns tuples into lists; CheckedCode is frozen with tuple fields.
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}

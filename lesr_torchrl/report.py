@@ -18,10 +18,12 @@ Files written into the run directory:
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
+
+from lesr_torchrl import rundir
+from lesr_torchrl.results import mean_std
 
 __all__ = ["collect_run", "final_table", "rpi_is_fragile", "write_report"]
 
@@ -29,7 +31,7 @@ _PLOTS = ("learning_curves.png", "lipschitz_best.png", "best_per_iteration.png")
 
 
 def _read(path: Path) -> Any:
-    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None
+    return rundir.read_json(path, default=None)
 
 
 def _seeds(n: int) -> str:
@@ -43,10 +45,6 @@ def _num(x: Any, digits: int = 4) -> str:
     except (TypeError, ValueError):
         return "n/a"
     return f"{x:.{digits}g}" if math.isfinite(x) else "n/a"
-
-
-def _index(name: str) -> int:
-    return int(name.rsplit("_", 1)[1])
 
 
 def collect_run(run_dir: str | Path) -> dict[str, Any]:
@@ -66,19 +64,19 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
         2
     """
     run_dir = Path(run_dir)
-    config = _read(run_dir / "config.json")
+    config = _read(run_dir / rundir.CONFIG)
     if config is None:
-        raise FileNotFoundError(f"{run_dir} holds no run (no config.json)")
+        raise FileNotFoundError(f"{run_dir} holds no run (no {rundir.CONFIG})")
     iterations = []
-    for it_dir in sorted(run_dir.glob("iter_*"), key=lambda p: _index(p.name)):
+    for it_dir in rundir.iteration_dirs(run_dir):
         cands = []
-        for c_dir in sorted(it_dir.glob("cand_*"), key=lambda p: _index(p.name)):
-            check = _read(c_dir / "check.json") or {}
-            result = _read(c_dir / "result.json")
+        for c_dir in rundir.candidate_dirs(it_dir):
+            check = _read(c_dir / rundir.CHECK) or {}
+            result = _read(c_dir / rundir.RESULT)
             checked = check.get("checked") or {}
             cand = {
-                "iteration": _index(it_dir.name),
-                "sample": _index(c_dir.name),
+                "iteration": rundir.name_index(it_dir.name),
+                "sample": rundir.name_index(c_dir.name),
                 "status": "invalid" if not check.get("accepted") else "not trained",
                 "score": float("nan"),
                 "n_features": checked.get("n_features"),
@@ -108,9 +106,10 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
                 )
             cands.append(cand)
         iterations.append(cands)
-    best = _read(run_dir / "best" / "summary.json")
-    if best is not None and (run_dir / "best" / "code.py").exists():
-        best["code"] = (run_dir / "best" / "code.py").read_text(encoding="utf-8")
+    best_dir = rundir.best_dir(run_dir)
+    best = _read(best_dir / rundir.SUMMARY)
+    if best is not None and (best_dir / rundir.CODE).exists():
+        best["code"] = (best_dir / rundir.CODE).read_text(encoding="utf-8")
         best["lipschitz_names"] = _readable_names(
             best.get("lipschitz_names") or [],
             len(best.get("lipschitz") or []),
@@ -118,11 +117,11 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
             config["task"],
             best["code"],
         )
-    final = _read(run_dir / "final" / "summary.json")
+    final = _read(rundir.final_dir(run_dir) / rundir.SUMMARY)
     curves: dict[str, list[list[tuple[int, float]]]] = {"best": [], "baseline": []}
     for arm in curves:
         for seed in config.get("seeds", []):
-            result = _read(run_dir / "final" / f"{arm}_seed{seed}" / "result.json")
+            result = _read(rundir.final_run_dir(run_dir, arm, seed) / rundir.RESULT)
             if result and result.get("eval_curve"):
                 curves[arm].append([(int(s), float(v)) for s, v in result["eval_curve"]])
     llm = str(config.get("llm") or "")
@@ -379,15 +378,12 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
 
 
 def _mean_std_curve(curves: list[list[tuple[int, float]]]):
+    """Steps, and the mean and std over the curves at each step (:func:`mean_std`)."""
     import numpy as np
 
     steps = sorted({s for c in curves for s, _ in c})
-    mean, std = [], []
-    for step in steps:
-        vals = [v for c in curves for s, v in c if s == step and math.isfinite(v)]
-        mean.append(np.mean(vals) if vals else np.nan)
-        std.append(np.std(vals) if vals else np.nan)
-    return np.asarray(steps), np.asarray(mean), np.asarray(std)
+    stats = [mean_std(v for c in curves for s, v in c if s == step) for step in steps]
+    return np.asarray(steps), np.asarray([m for m, _ in stats]), np.asarray([d for _, d in stats])
 
 
 def _plots(run_dir: Path, info: dict[str, Any]) -> list[str]:
@@ -484,13 +480,7 @@ def write_report(run_dir: str | Path, *, plots: bool = True) -> Path:
         >>> write_report("runs/Swimmer-v5-20261214-101500")  # doctest: +SKIP
         PosixPath('runs/Swimmer-v5-20261214-101500/report.md')
     """
-    import os
-
     run_dir = Path(run_dir)
     info = collect_run(run_dir)
     written = _plots(run_dir, info) if plots else [p for p in _PLOTS if (run_dir / p).exists()]
-    path = run_dir / "report.md"
-    tmp = run_dir / f".report.md.tmp{os.getpid()}"
-    tmp.write_text(_markdown(info, written), encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return rundir.write_text(run_dir / rundir.REPORT, _markdown(info, written))

@@ -27,13 +27,11 @@ Examples:
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import logging
 import math
 import os
 import random
-import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -942,27 +940,11 @@ def save_result(result: CandidateResult, directory: str | os.PathLike) -> Path:
         The path of ``result.json``.
 
     Examples:
-        >>> import tempfile
-        >>> from lesr_torchrl.results import CandidateResult
+        >>>         >>> from lesr_torchrl.results import CandidateResult
         >>> r = CandidateResult(task="Swimmer-v5", algo="td3", seed=0, eval_curve=[(5000, 1.5)])
         >>> save_result(r, tempfile.mkdtemp()).name
         'result.json'
     """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    from lesr_torchrl.rundir import write_result
 
-    def atomic(name: str, write: Callable[[Any], None]) -> Path:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.")
-        with os.fdopen(fd, "w", newline="") as fh:
-            write(fh)
-        target = directory / name
-        os.replace(tmp, target)
-        return target
-
-    def write_curve(fh) -> None:
-        w = csv.writer(fh)
-        w.writerow(["step", "score"])
-        w.writerows(result.eval_curve)
-
-    atomic("curve.csv", write_curve)
-    return atomic("result.json", lambda fh: fh.write(result.to_json()))
+    return write_result(directory, result)

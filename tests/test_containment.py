@@ -332,14 +332,16 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
 
 def test_search_keeps_the_curve_of_a_worker_that_died(tmp_path):
     from lesr_torchrl.executors import TaskFailure as Failure
-    from lesr_torchrl.search import SearchConfig, _Search
+    from lesr_torchrl.jobs import TrainJob
+    from lesr_torchrl.search import SearchConfig
+    from lesr_torchrl.search.loop import _Search
 
     search = _Search.__new__(_Search)
     search.config = SearchConfig(task=SWIMMER)
     from lesr_torchrl.tasks import get_task
 
     search.task = get_task(SWIMMER)
-    payload = {"config": {"seed": 0, "algo": "td3", "score_last": 2}}
+    payload = TrainJob(SWIMMER, config={"seed": 0, "algo": "td3", "score_last": 2})
     r = search._as_result(
         Failure("died", "killed by signal 11 (SIGSEGV)", -11),
         payload,

@@ -15,7 +15,6 @@ from lesr_torchrl.executors import (
     RayExecutor,
     TaskFailure,
     make_executor,
-    run_candidate,
 )
 
 __all__: list[str] = []
@@ -111,12 +110,6 @@ def test_make_executor_names_and_error():
     assert make_executor("ray", ray_address="auto").address == "auto"
     with pytest.raises(ValueError, match="local, ray, inline"):
         make_executor("slurm")
-
-
-def test_run_candidate_never_raises():
-    out = run_candidate({"task": "No-Such-Task-v0", "checked": None, "config": {"seed": 3}})
-    assert out["status"] == "failed" and out["seed"] == 3
-    assert "No-Such-Task-v0" in out["error"]
 
 
 @pytest.mark.ray

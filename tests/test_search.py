@@ -320,11 +320,11 @@ def test_progress_view_table_and_hook():
 
     from rich.console import Console
 
-    from lesr_torchrl.search import _ProgressView
+    from lesr_torchrl.search.progress import ProgressView
 
     seen: list[tuple[str, dict]] = []
     console = Console(file=io.StringIO(), force_terminal=True, width=120)
-    view = _ProgressView(lambda key, info: seen.append((key, info)), console=console)
+    view = ProgressView(lambda key, info: seen.append((key, info)), console=console)
     assert view.live_enabled
     with view:
         view.stage("iteration 1/2: training 2 candidates")

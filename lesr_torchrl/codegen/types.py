@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 __all__ = ["CheckedCode", "CodeRejected", "Verdict"]
 
@@ -41,6 +42,22 @@ class CheckedCode:
     intrinsic_reward_us: float = 0.0
     warnings: tuple[str, ...] = ()
     max_call_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict (``check.json``'s ``checked``)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> CheckedCode:
+        """The record back from :meth:`to_dict` or its JSON (lists become tuples).
+
+        Examples:
+            >>> c = CheckedCode("def f(): ...", "Swimmer-v5", 8, 9, 1, True, warnings=("w",))
+            >>> import json
+            >>> CheckedCode.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+            True
+        """
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 @dataclass(frozen=True)

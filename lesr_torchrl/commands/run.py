@@ -42,7 +42,7 @@ proposer (no network; the report says so).
 
 
 def register(subparsers) -> argparse.ArgumentParser:
-    from lesr_torchrl.search import FEEDBACKS, METHODS, MODES, SearchConfig
+    from lesr_torchrl.search import CANDIDATE_MODES, FEEDBACKS, METHODS, SearchConfig
 
     d = SearchConfig()
     parser = subparsers.add_parser(
@@ -145,14 +145,14 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     a(
         "--mode",
-        choices=MODES,
+        choices=CANDIDATE_MODES,
         default=None,
         help="what candidates train with: lesr, no_intrinsic (w/o IR), no_state (w/o SR), "
         f"intrinsic_only (w/o ER), drop_source (default: {d.mode})",
     )
     a(
         "--final-mode",
-        choices=MODES,
+        choices=CANDIDATE_MODES,
         default=None,
         help="mode of the best pair's final training (default: --mode; intrinsic_only is "
         "the paper's Directly Intrinsic)",
@@ -398,14 +398,14 @@ def run(args: argparse.Namespace) -> int:
         for note in notes:
             say(note, style=None)
         return 130 if isinstance(err, KeyboardInterrupt) else 1
-    import json
+    from lesr_torchrl import rundir
 
-    summary_path = run_dir / "final" / "summary.json"
+    summary_path = rundir.final_dir(run_dir) / rundir.SUMMARY
     out = Console()
     if summary_path.exists():
-        out.print(final_table(json.loads(summary_path.read_text(encoding="utf-8"))))
+        out.print(final_table(rundir.read_json(summary_path)))
     out.print(
-        f"run directory: {run_dir}  (report: {run_dir / 'report.md'})",
+        f"run directory: {run_dir}  (report: {run_dir / rundir.REPORT})",
         markup=False,
         highlight=False,
         soft_wrap=True,

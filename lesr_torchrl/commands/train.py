@@ -206,7 +206,9 @@ def run(args: argparse.Namespace) -> int:
     )
     from rich.table import Table
 
-    from lesr_torchrl.executors import LocalExecutor, TaskFailure, run_candidate
+    from lesr_torchrl import rundir
+    from lesr_torchrl.executors import LocalExecutor, TaskFailure
+    from lesr_torchrl.jobs import failure_result, run_candidate
     from lesr_torchrl.results import CandidateResult
     from lesr_torchrl.tasks import get_task, load_task_file
     from lesr_torchrl.train import TrainConfig, save_result
@@ -252,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/train-{task.id}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     if code is not None:
-        (out / "code.py").write_text(code.code, encoding="utf-8")
+        rundir.write_text(out / rundir.CODE, code.code)
     payloads = []
     for cfg in configs:
         fields = dataclasses.asdict(cfg)
@@ -304,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
         for index, outcome in executor.map(run_candidate, jobs, on_progress=progress):
             cfg = configs[index]
             if isinstance(outcome, TaskFailure):
-                result = outcome.to_result(task.id, dataclasses.asdict(cfg), curves[index])
+                result = failure_result(outcome, task.id, dataclasses.asdict(cfg), curves[index])
             else:
                 result = CandidateResult.from_dict(outcome)
             save_result(result, out / f"seed_{cfg.seed}")
@@ -341,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
         "score_std": std,
         "metric": task.metric,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    rundir.write_text(out / rundir.SUMMARY, json.dumps(summary, indent=2) + "\n")
     console.print(f"results in {out}", markup=False, highlight=False)
     return 0 if all(r.status == "ok" for r in ordered) else 1
 

@@ -17,7 +17,7 @@ import os
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from lesr_torchrl.tasks.base import Task
 from lesr_torchrl.tasks.registry import get_task
@@ -33,9 +33,13 @@ __all__ = [
     "next_iteration_prompt",
     "read_template",
     "retry_prompt",
+    "task_fields",
 ]
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
+
+# The two template families: the paper's (LESR) and the EUREKA-style reward writer's.
+PromptStyle = Literal["lesr", "reward"]
 
 # feedback mode -> analysis template. "none" is the paper's "LESR w/o LC" ablation.
 FEEDBACK_MODES = {
@@ -114,31 +118,75 @@ def format_value(value: Any) -> str:
     return f"{number:.4g}"
 
 
-def detail_content(task: Task) -> str:
-    """One line per source-state dimension: index, name, description and unit.
+def detail_content(task: Task, *, style: PromptStyle = "lesr") -> str:
+    """One line per source-state dimension.
+
+    ``style="lesr"`` (the paper's templates): index, name, description and unit;
+    ``style="reward"`` (the EUREKA-style templates): the index as code, the
+    description and the unit.
 
     Examples:
         >>> from lesr_torchrl.prompts import detail_content
         >>> from lesr_torchrl.tasks import get_task
         >>> detail_content(get_task("PointMaze-Toy")).splitlines()[0]
         '- s[0] (ball_x): x coordinate of the ball (the agent); unit: m'
+        >>> detail_content(get_task("PointMaze-Toy"), style="reward").splitlines()[0]
+        '- `s[0]`: x coordinate of the ball (the agent) (m)'
     """
     lines = []
     for dim in task.dims:
-        unit = f"; unit: {dim.unit}" if dim.unit else "; unitless"
-        lines.append(f"- s[{dim.index}] ({dim.name}): {dim.description}{unit}")
+        if style == "reward":
+            unit = f" ({dim.unit})" if dim.unit else ""
+            lines.append(f"- `s[{dim.index}]`: {dim.description}{unit}")
+        else:
+            unit = f"; unit: {dim.unit}" if dim.unit else "; unitless"
+            lines.append(f"- s[{dim.index}] ({dim.name}): {dim.description}{unit}")
     return "\n".join(lines)
 
 
-def _task_values(task: Task, template_dir: str | Path | None) -> dict[str, Any]:
-    hint = read_template("goal_hint.txt", template_dir).strip() + "\n" if task.goal_hint else ""
-    return {
+# The goal hint of the reward-writing templates (LESR's is goal_hint.txt).
+_REWARD_GOAL_HINT = (
+    "\nThe agent should first learn to coordinate its own body and then use it to "
+    "reach the goal; a reward that guides both stages helps.\n"
+)
+
+
+def task_fields(
+    task: Task, template_dir: str | Path | None = None, *, style: PromptStyle = "lesr"
+) -> dict[str, Any]:
+    """The placeholders a template family fills from the task alone.
+
+    ``style="lesr"``: ``task_description``, ``total_dim``, ``total_dim - 1``,
+    ``detail_content``, ``goal_hint`` (from ``goal_hint.txt``). ``style="reward"``
+    (the EUREKA-style templates): ``task_description``, ``total_dim``, ``last_index``,
+    ``detail_content``, ``goal_hint`` and ``metric_text`` (the task's own measure).
+
+    Examples:
+        >>> from lesr_torchrl.tasks import get_task
+        >>> fields = task_fields(get_task("Swimmer-v5"), style="reward")
+        >>> fields["total_dim"], fields["last_index"], fields["goal_hint"]
+        (8, 7, '')
+    """
+    values: dict[str, Any] = {
         "task_description": task.description,
         "total_dim": task.source_dim,
-        "total_dim - 1": task.source_dim - 1,
-        "detail_content": detail_content(task),
-        "goal_hint": hint,
     }
+    if style == "reward":
+        values.update(
+            last_index=task.source_dim - 1,
+            detail_content=detail_content(task, style="reward"),
+            goal_hint=_REWARD_GOAL_HINT if task.goal_hint else "",
+            metric_text=(
+                "the success rate over evaluation episodes"
+                if task.metric == "success"
+                else "the mean return of the environment's own reward over evaluation episodes"
+            ),
+        )
+        return values
+    hint = read_template("goal_hint.txt", template_dir).strip() + "\n" if task.goal_hint else ""
+    values["total_dim - 1"] = task.source_dim - 1
+    values.update(detail_content=detail_content(task), goal_hint=hint)
+    return values
 
 
 def initial_prompt(task: Task | str, *, template_dir: str | Path | None = None) -> str:
@@ -156,7 +204,7 @@ def initial_prompt(task: Task | str, *, template_dir: str | Path | None = None) 
     """
     task = get_task(task)
     return fill_template(
-        read_template("initial.txt", template_dir), _task_values(task, template_dir)
+        read_template("initial.txt", template_dir), task_fields(task, template_dir)
     )
 
 
@@ -279,7 +327,7 @@ def analysis_prompt(
     task = get_task(task)
     if feedback not in FEEDBACK_MODES:
         raise ValueError(f"feedback must be one of {sorted(FEEDBACK_MODES)}, got {feedback!r}")
-    values = _task_values(task, template_dir)
+    values = task_fields(task, template_dir)
     values.update(
         sample_count=len(candidates),
         performance_measure=_performance_measure(task),
@@ -341,7 +389,7 @@ def next_iteration_prompt(
         True
     """
     task = get_task(task)
-    values = _task_values(task, template_dir)
+    values = task_fields(task, template_dir)
     values["former_history"] = _history_text(task, history)
     return fill_template(read_template("next_iteration.txt", template_dir), values)
 
@@ -365,7 +413,7 @@ def retry_prompt(
         True
     """
     task = get_task(task)
-    values = _task_values(task, template_dir)
+    values = task_fields(task, template_dir)
     quoted = "\n".join(f"> {line}" for line in (reason.strip() or "(no reason given)").splitlines())
     values.update(reason=quoted, answer=answer.strip() or "(empty answer)")
     return fill_template(read_template("retry.txt", template_dir), values)

@@ -1,0 +1,176 @@
+"""One training as an executor runs it: the :class:`TrainJob` record and
+:func:`run_candidate`, the one task function of every executor.
+
+A job is a plain value (task id, the checked pair, the TrainConfig fields), so it
+crosses a process or a Ray task unchanged; :func:`run_candidate` takes its dict form
+and returns the result record's dict form. The search, ``lesr train`` and the
+benchmarks build jobs; :mod:`lesr_torchrl.executors` only runs functions.
+"""
+
+from __future__ import annotations
+
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from lesr_torchrl.codegen.types import CheckedCode
+from lesr_torchrl.executors import TaskFailure
+from lesr_torchrl.results import CandidateResult
+
+__all__ = ["TrainJob", "failure_result", "run_candidate"]
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """One training of one pair (or of the baseline).
+
+    Args:
+        task: the task id.
+        config: fields of :class:`~lesr_torchrl.train.TrainConfig`.
+        checked: the checked pair; ``None`` trains the baseline.
+        task_files: task files to register first (custom tasks).
+        task_def: the task's ``Task.to_dict()``, registered first: a task the driver
+            registered in its own process only (``register_task``).
+        reward_components: also compute the EUREKA-style statistics of each reward
+            component of the code, stored in ``episode_stats["reward_components"]``.
+
+    Examples:
+        >>> job = TrainJob("Swimmer-v5", {"steps": 150})
+        >>> TrainJob.from_dict(job.to_dict()) == job
+        True
+    """
+
+    task: str
+    config: dict[str, Any] = field(default_factory=dict)
+    checked: CheckedCode | None = None
+    task_files: tuple[str, ...] = ()
+    task_def: dict[str, Any] | None = None
+    reward_components: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "task": self.task,
+            "task_files": list(self.task_files),
+            "task_def": self.task_def,
+            "checked": self.checked.to_dict() if self.checked is not None else None,
+            "config": dict(self.config),
+            "reward_components": self.reward_components,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainJob:
+        """The job from :meth:`to_dict`; every key but ``task`` may be missing."""
+        checked = d.get("checked")
+        return cls(
+            task=d["task"],
+            config=dict(d.get("config") or {}),
+            checked=CheckedCode.from_dict(checked) if checked else None,
+            task_files=tuple(d.get("task_files") or ()),
+            task_def=d.get("task_def") or None,
+            reward_components=bool(d.get("reward_components")),
+        )
+
+
+def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | None = None) -> dict:
+    """Train one job (a :meth:`TrainJob.to_dict`) and return its result record as a dict.
+
+    Plain values in and out, so it crosses a process or a Ray task unchanged. Never
+    raises: any failure, including one in an import, comes back as a result with
+    ``status="failed"`` and the error text.
+
+    Args:
+        payload: a :meth:`TrainJob.to_dict`.
+        progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
+            while training, and with ``{"eval": [step, score]}`` after each
+            evaluation (what the driver keeps as the curve should the worker die).
+
+    Examples:
+        >>> out = run_candidate(TrainJob("no-such-task").to_dict())
+        >>> out["status"]
+        'failed'
+    """
+    config_fields = dict(payload.get("config") or {})
+    try:
+        from lesr_torchrl.tasks import get_task, load_task_file
+        from lesr_torchrl.train import TrainConfig, train
+
+        job = TrainJob.from_dict(payload)
+        for path in job.task_files:
+            load_task_file(path, overwrite=True)
+        if job.task_def:
+            from lesr_torchrl.tasks import register_task
+            from lesr_torchrl.tasks.base import Task
+
+            register_task(Task.from_dict(job.task_def), overwrite=True)
+        task = get_task(job.task)
+        config = TrainConfig(**config_fields)
+        report = on_eval = None
+        if progress is not None:
+
+            def report(step, total, steps_per_s, last_score) -> None:
+                progress({"steps": step, "total": total, "sps": steps_per_s, "score": last_score})
+
+            def on_eval(step: int, score: float) -> None:
+                progress({"eval": [int(step), float(score)]})
+
+        result = train(task, job.checked, config, progress=report, on_eval=on_eval)
+        if job.reward_components and job.checked is not None:
+            result.episode_stats["reward_components"] = _reward_components(task, job.checked.code)
+        return result.to_dict()
+    except Exception:
+        return CandidateResult(
+            task=str(payload.get("task")),
+            algo=str(config_fields.get("algo", "")),
+            seed=int(config_fields.get("seed", 0) or 0),
+            status="failed",
+            error=traceback.format_exc(),
+        ).to_dict()
+
+
+def _reward_components(task, code: str) -> dict[str, Any]:
+    """EUREKA's feedback numbers: each reward component's statistics on the states
+    of a short random-policy rollout; an error text if the code fails on them."""
+    from lesr_torchrl.eureka import component_statistics
+    from lesr_torchrl.tasks import sample_source_states
+
+    try:
+        return component_statistics(code, sample_source_states(task, n=256, seed=0))
+    except Exception as err:  # the generated code's failure is feedback, not a crash
+        nan = float("nan")
+        return {"error": {"mean": nan, "std": nan, "min": nan, "max": nan, "text": str(err)}}
+
+
+def failure_result(
+    failure: TaskFailure,
+    task: str,
+    config: dict[str, Any],
+    curve: Sequence[tuple[int, float]] = (),
+) -> CandidateResult:
+    """The result record of a training whose call ended without one.
+
+    Status ``timeout`` for a wall-clock limit or a silent worker, else ``failed``;
+    ``curve`` (the points the worker reported before it ended) is kept, and the
+    score taken from it as :func:`~lesr_torchrl.train.train` would.
+
+    Examples:
+        >>> r = failure_result(TaskFailure("hung", "hung: no progress"), "Swimmer-v5", {},
+        ...                    [(5, 2.0)])
+        >>> r.status, r.steps, r.score
+        ('timeout', 5, 2.0)
+    """
+    curve = [(int(step), float(score)) for step, score in curve]
+    result = CandidateResult(
+        task=task,
+        algo=str(config.get("algo", "")),
+        seed=int(config.get("seed", 0) or 0),
+        status="timeout" if failure.kind in ("timeout", "hung") else "failed",
+        error=failure.error,
+        eval_curve=curve,
+        steps=curve[-1][0] if curve else 0,
+        config=dict(config),
+    )
+    if curve:
+        last = [score for _, score in curve][-int(config.get("score_last", 5)) :]
+        result.score = sum(last) / len(last)
+    return result

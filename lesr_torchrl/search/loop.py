@@ -1,0 +1,661 @@
+"""The search loop (the paper's Algorithm 1): sample, train concurrently, feed back,
+select, evaluate; :func:`run_search` and :func:`resume`.
+
+For each of ``iterations`` rounds the LLM is asked for ``samples`` answers. Every
+answer is checked (the candidate's code only ever executes in child processes); an
+invalid answer is answered with its rejection reason in the same dialogue, at most
+``max_retries_per_slot`` times, and a slot that never yields a valid pair is
+recorded as ``invalid`` while the iteration goes on with fewer candidates. The valid
+candidates train concurrently for ``n_small`` steps on the executor; their scores
+and per-dimension Lipschitz constants fill the chain-of-thought analysis prompt,
+whose answer, with the whole history, makes the next iteration's prompt. The best
+candidate over all iterations and the plain baseline are then trained for
+``n_final`` steps on each of ``seeds``. What differs between LESR and the
+EUREKA-style baseline is the method object (:mod:`lesr_torchrl.search.methods`).
+
+Everything lands in the run directory as it completes (the layout and the atomic
+writes are :mod:`lesr_torchrl.rundir`'s). :func:`resume` continues an interrupted
+run: answered LLM requests are replayed from the transcript and a candidate whose
+``result.json`` exists is not retrained, so the run ends as an uninterrupted one
+with the same seeds would.
+
+Iterations and samples are numbered from 0 in the directory names and in
+``Request.meta``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import logging
+import math
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lesr_torchrl import rundir
+from lesr_torchrl.codegen.types import CheckedCode
+from lesr_torchrl.executors import TaskFailure, make_executor
+from lesr_torchrl.jobs import TrainJob, failure_result, run_candidate
+from lesr_torchrl.results import CandidateRecord, CandidateResult, mean_std
+from lesr_torchrl.search.config import (
+    SearchConfig,
+    check_llm,
+    read_run_config,
+    train_config_fields,
+    training_limit_s,
+    validate,
+)
+from lesr_torchrl.search.methods import make_method
+from lesr_torchrl.search.progress import ProgressHook, ProgressView
+
+__all__ = ["improvement", "resume", "run_search", "visible_feedback"]
+
+_log = logging.getLogger(__name__)
+
+# Which LipschitzMonitor mode measures the constants each --feedback shows the LLM
+# (paper: LC = per-dimension vs reward, DR = vs discounted return, SN = critic
+# spectral norm). "none" (the paper's "w/o LC") still measures them for the report.
+_MONITOR_MODE = {
+    "lipschitz": "reward",
+    "return": "return",
+    "spectral": "spectral",
+    "none": "reward",
+}
+
+
+def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[str, Any]]:
+    """The candidate records as the analysis prompt of ``mode`` shows them.
+
+    What a proposer reads through ``Request.meta["feedback"]`` is what the prompt
+    says, so a proposer that reads records (the offline one) sees an ablation the
+    way an LLM does: ``"none"`` (w/o LC) carries neither constants nor spectral
+    norms, ``"spectral"`` (SN) the critic's spectral-norm bound instead of the
+    per-dimension constants, ``"lipschitz"`` and ``"return"`` the constants their
+    monitor mode measured (against the reward, or the discounted return).
+
+    Examples:
+        >>> c = {"score": 1.0, "lipschitz": [2.0], "spectral_norm": 3.0}
+        >>> visible_feedback([c], "none")
+        [{'score': 1.0, 'lipschitz': None, 'spectral_norm': None}]
+        >>> visible_feedback([c], "spectral")[0]["lipschitz"], visible_feedback([c], "return")
+        (None, [{'score': 1.0, 'lipschitz': [2.0], 'spectral_norm': None}])
+    """
+    if mode in ("lipschitz", "return"):
+        hide: tuple[str, ...] = ("spectral_norm",)
+    elif mode == "spectral":
+        hide = ("lipschitz",)
+    else:
+        hide = ("lipschitz", "spectral_norm")
+    return [{**c, **dict.fromkeys(hide)} for c in candidates]
+
+
+# Seconds a worker gets past --candidate-timeout (start-up, the final evaluation)
+# before the executor kills it.
+_TIMEOUT_GRACE_S = 120.0
+
+
+def improvement(ours: float, baseline: float, metric: str) -> float:
+    """The paper's improvement of ``ours`` over ``baseline``.
+
+    MuJoCo (``metric="return"``): RPI, the relative performance improvement in
+    percent, ``(ours - baseline) / |baseline| * 100`` (the paper divides by the
+    baseline; its absolute value keeps the sign meaningful when the baseline return
+    is negative). Robotics (``metric="success"``): PI, the success-rate improvement
+    in percentage points, ``(ours - baseline) * 100``.
+
+    Args:
+        ours: mean score of the best pair.
+        baseline: mean score of the plain baseline.
+        metric: the task's metric, ``"return"`` or ``"success"``.
+
+    Examples:
+        >>> improvement(150.0, 100.0, "return")
+        50.0
+        >>> improvement(-50.0, -100.0, "return")
+        50.0
+        >>> round(improvement(0.5, 0.2, "success"), 6)
+        30.0
+    """
+    if metric == "success":
+        return (ours - baseline) * 100.0
+    if baseline == 0 or not math.isfinite(baseline):
+        return float("nan")
+    return (ours - baseline) / abs(baseline) * 100.0
+
+
+# ----------------------------------------------------------------------- the search
+
+
+def run_search(config: SearchConfig, *, on_progress: ProgressHook | None = None) -> Path:
+    """Run a whole search in a new run directory and return the directory.
+
+    Args:
+        config: the search's settings.
+        on_progress: also called with ``(key, info)`` for every training event
+            (``key`` is ``"iter_0/cand_1"`` or ``"final/best_seed0"``; ``info`` holds
+            ``event="started"`` with the worker's ``pid``, then the trainer's
+            progress dicts), besides the live view.
+
+    The local executor spawns its workers, so a script calling this must guard its
+    entry point with ``if __name__ == "__main__":`` (as for any spawned process).
+
+    Examples:
+        >>> cfg = SearchConfig.from_preset("smoke", llm="offline")  # doctest: +SKIP
+        >>> run_dir = run_search(cfg)  # doctest: +SKIP
+        >>> (run_dir / "final" / "summary.json").exists()  # doctest: +SKIP
+        True
+    """
+    if config.llm is None:
+        from lesr_torchrl.llm import default_llm_spec
+
+        config = dataclasses.replace(config, llm=default_llm_spec())
+    # Before the run directory exists: a typo, a missing key or SDK leaves nothing behind.
+    validate(config)
+    check_llm(config)
+    if config.llm == "offline":
+        _log.info(
+            "the offline proposer writes the code: no LLM is used (set ANTHROPIC_API_KEY "
+            "or pass --llm for one)"
+        )
+    run_dir = rundir.new_run_dir(config.out, config.runs_root, config.task)
+    meta = {
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "argv": sys.argv,
+    }
+    config_dict = config.to_dict()
+    config_dict["out"] = str(run_dir)
+    # Absolute, so that a resume from another directory finds them.
+    config_dict["task_files"] = [str(Path(p).resolve()) for p in config.task_files]
+    rundir.write_json(run_dir / rundir.CONFIG, {**config_dict, "_meta": meta})
+    _run_noting_resume(
+        run_dir,
+        lambda: _Search(
+            run_dir, SearchConfig.from_dict(config_dict), resuming=False, hook=on_progress
+        ),
+    )
+    return run_dir
+
+
+def resume(
+    run_dir: str | os.PathLike[str],
+    *,
+    on_progress: ProgressHook | None = None,
+    llm: str | None = None,
+    llm_options: dict[str, Any] | None = None,
+) -> Path:
+    """Finish an interrupted run in place.
+
+    Answered LLM requests are replayed from ``llm_transcript.jsonl`` (requests past
+    the transcript go to the run's LLM), a candidate or final training whose
+    ``result.json`` exists is not repeated.
+
+    Args:
+        run_dir: the run directory to continue.
+        on_progress: as in :func:`run_search`.
+        llm: another LLM spec for the requests the transcript does not hold (the
+            recorded answers are still replayed, matched on their prompts); the
+            change is recorded in ``events.jsonl``. ``None``: the run's own.
+        llm_options: options of that backend (``model``, ``base_url``, ...), on top
+            of the run's.
+
+    Raises:
+        FileNotFoundError: ``run_dir`` holds no ``config.json``.
+        ValueError: its ``config.json`` is not a run's configuration.
+
+    Examples:
+        >>> resume("runs/Swimmer-v5-20261214-101500")  # doctest: +SKIP
+    """
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    changed = llm is not None or bool(llm_options)
+    if changed:
+        recorded = config.llm
+        config.llm = llm or config.llm
+        config.llm_options = {**config.llm_options, **(llm_options or {})}
+        check_llm(config)
+        rundir.append_event(
+            run_dir,
+            {
+                "event": "llm_changed",
+                "from": recorded,
+                "to": config.llm,
+                "options": {k: v for k, v in (llm_options or {}).items() if k != "api_key"},
+            },
+        )
+    validate(config)
+    _run_noting_resume(
+        run_dir,
+        lambda: _Search(
+            run_dir, config, resuming=True, hook=on_progress, prompt_only_replay=changed
+        ),
+    )
+    return run_dir
+
+
+def _run_noting_resume(run_dir: Path, make: Callable[[], _Search]) -> None:
+    try:
+        make().run()
+    except BaseException as err:  # Ctrl-C, an LLM outage: tell how to go on
+        err.add_note(
+            f"the run so far is kept in {run_dir}; continue it with: lesr run --resume {run_dir}"
+        )
+        raise
+
+
+@dataclass
+class _Slot:
+    """One of the K answers of an iteration, through its retries."""
+
+    sample: int
+    messages: list[dict[str, str]]
+    answers: list[str] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)
+    verdict: Any = None  # the accepted Verdict
+    done: bool = False
+
+
+class _Search:
+    def __init__(
+        self,
+        run_dir: Path,
+        config: SearchConfig,
+        *,
+        resuming: bool,
+        hook: ProgressHook | None,
+        prompt_only_replay: bool = False,
+    ) -> None:
+        from lesr_torchrl.tasks import get_task
+
+        self.run_dir = run_dir
+        self.config = config  # validated by run_search / resume
+        self.method = make_method(config)
+        self.task = get_task(config.task)
+        self.K, self.I = config.effective_counts()
+        self.hook = hook
+        self.llm = self._make_llm(resuming, prompt_only_replay)
+        # Per-training wall-clock limits go to map() (see _run_jobs).
+        self.executor = make_executor(
+            config.executor,
+            max_workers=config.max_workers,
+            heartbeat_s=config.heartbeat_timeout_s,
+            memory_mb=config.worker_memory_mb * 1.25,
+            ray_address=config.ray_address,
+            num_cpus=config.num_cpus,
+            num_gpus=config.num_gpus,
+        )
+        self.weight = self.method.intrinsic_weight(self.task)
+        self._train_fields = train_config_fields()
+
+    def _make_llm(self, resuming: bool, prompt_only_replay: bool):
+        from lesr_torchrl.llm import make_llm
+        from lesr_torchrl.llm.replay import ReplayThenLive
+
+        transcript = self.run_dir / rundir.TRANSCRIPT
+        spec = self.config.llm or "offline"
+        options = self.config.llm_options
+        writer = self.method.offline_llm(transcript, options) if spec == "offline" else None
+        if writer is not None:
+            if resuming and transcript.exists():
+                return ReplayThenLive(transcript, writer, prompt_only=prompt_only_replay)
+            return writer
+        if prompt_only_replay and transcript.exists():
+            # Another backend than the one that answered: replay on the prompts alone.
+            live = make_llm(spec, transcript=transcript, **options)
+            return ReplayThenLive(transcript, live, prompt_only=True)
+        # resume=True: requests the transcript holds are answered from it, only
+        # new ones reach the backend (which appends them to the same file).
+        return make_llm(spec, transcript=transcript, resume=resuming, **options)
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self) -> None:
+        with ProgressView(self.hook) as view:
+            history: list[dict[str, Any]] = []
+            everything: list[CandidateRecord] = []
+            for it in range(self.I):
+                prompt = self._prompt(it, history, everything)
+                view.stage(f"iteration {it + 1}/{self.I}: asking the LLM for {self.K} answers")
+                slots = self._propose(it, prompt, everything)
+                view.stage(
+                    f"iteration {it + 1}/{self.I}: training {self._n_valid(slots)} candidates"
+                )
+                candidates = self._train_iteration(it, slots, view)
+                everything.extend(candidates)
+                # The last iteration's analysis would feed no prompt: not asked.
+                if it < self.I - 1 and self.method.analyses:
+                    view.stage(f"iteration {it + 1}/{self.I}: feedback analysis")
+                    suggestion = self._analysis(it, candidates)
+                    codes = [
+                        {"code": c.code, "score": c.score, "status": c.status}
+                        for c in candidates
+                        if c.code
+                    ]
+                    history.append({"iteration": it, "codes": codes, "suggestion": suggestion})
+            best = self._select(everything)
+            view.stage("final evaluation: best pair and baseline")
+            self._final(best, view)
+        from lesr_torchrl.report import write_report
+
+        try:
+            write_report(self.run_dir)
+        except Exception:  # the run's results are on disk; a plot must not lose them
+            _log.exception("writing the report of %s failed; rerun `lesr report`", self.run_dir)
+
+    # -------------------------------------------------------------------- prompts
+
+    def _prompt(self, it: int, history: list[dict], everything: list[CandidateRecord]) -> str:
+        text = self.method.prompt(self.task, it, history, everything)
+        reflection = self.method.reflection(it, text)
+        if reflection is not None:
+            rundir.write_text(
+                rundir.iteration_dir(self.run_dir, it - 1) / rundir.FEEDBACK, reflection
+            )
+        return text
+
+    def _analysis(self, it: int, candidates: list[CandidateRecord]) -> str:
+        from lesr_torchrl import prompts
+        from lesr_torchrl.llm.base import Request
+
+        records = [c.to_dict() for c in candidates]
+        text = prompts.analysis_prompt(self.task, records, feedback=self.config.feedback)
+        request = Request(
+            messages=({"role": "user", "content": text},),
+            meta=self._meta(it, -1, "analysis", candidates),
+        )
+        answer = self.llm.complete(request).text
+        rundir.write_text(
+            rundir.iteration_dir(self.run_dir, it) / rundir.FEEDBACK,
+            f"# Iteration {it}: feedback analysis\n\n## Prompt\n\n{text}\n\n## Answer\n\n{answer}\n",
+        )
+        return answer
+
+    def _meta(
+        self, it: int, sample: int, kind: str, feedback: list[CandidateRecord], error: str = ""
+    ) -> dict:
+        return {
+            "error": error,
+            "task_id": self.task.id,
+            "task": self.task,
+            "iteration": it,
+            "sample": sample,
+            "kind": kind,
+            "method": self.method.name,
+            "feedback": visible_feedback([c.to_dict() for c in feedback], self.config.feedback),
+            "feedback_mode": self.config.feedback,
+        }
+
+    # ----------------------------------------------------------------- proposals
+
+    def _propose(self, it: int, prompt: str, everything: list[CandidateRecord]) -> list[_Slot]:
+        """K answers, each checked; a rejected one is asked again with its reason."""
+        from lesr_torchrl.llm.base import Request
+
+        # What the offline proposer reads: the last iteration's candidates.
+        last_round = [c for c in everything if c.iteration == it - 1]
+        slots = [_Slot(k, [{"role": "user", "content": prompt}]) for k in range(self.K)]
+        for attempt in range(1 + self.config.max_retries_per_slot):
+            todo = [s for s in slots if not s.done]
+            if not todo:
+                break
+            kind = "propose" if attempt == 0 else "retry"
+            requests = [
+                Request(
+                    messages=tuple(dict(m) for m in s.messages),
+                    meta=self._meta(
+                        it, s.sample, kind, last_round, s.reasons[-1] if s.reasons else ""
+                    ),
+                )
+                for s in todo
+            ]
+            completions = self.llm.complete_many(requests)
+            verdicts = self._check_all([c.text for c in completions])
+            for slot, completion, verdict in zip(todo, completions, verdicts, strict=True):
+                slot.answers.append(completion.text)
+                slot.messages.append({"role": "assistant", "content": completion.text})
+                if verdict.accepted:
+                    slot.verdict = verdict
+                    slot.done = True
+                    continue
+                slot.reasons.append(verdict.reason)
+                retry = self.method.retry_prompt(self.task, completion.text, verdict.reason)
+                slot.messages.append({"role": "user", "content": retry})
+        for slot in slots:
+            self._write_slot(it, slot)
+        return slots
+
+    def _check_all(self, answers: list[str]) -> list[Any]:
+        # One after the other: each check validates in its own child process, and
+        # CPython 3.11's ast.parse is not safe to run from several threads at once
+        # (SystemError "AST constructor recursion depth").
+        timeout = self.config.check_timeout_s
+        return [self.method.check(answer, self.task, timeout_s=timeout) for answer in answers]
+
+    def _write_slot(self, it: int, slot: _Slot) -> None:
+        d = rundir.candidate_dir(self.run_dir, it, slot.sample)
+        parts = [f"# Iteration {it}, sample {slot.sample}\n"]
+        for n, answer in enumerate(slot.answers):
+            parts.append(f"\n## Answer {n + 1}\n\n{answer}\n")
+            if n < len(slot.reasons):
+                parts.append(f"\n### Rejected\n\n{slot.reasons[n]}\n")
+        rundir.write_text(d / rundir.RESPONSE, "".join(parts))
+        check = {"accepted": slot.done, "attempts": len(slot.answers), "reasons": slot.reasons}
+        if slot.verdict is not None:
+            checked = slot.verdict.checked
+            rundir.write_text(d / rundir.CODE, checked.code)
+            check["checked"] = checked.to_dict()
+        rundir.write_json(d / rundir.CHECK, check)
+
+    @staticmethod
+    def _n_valid(slots: list[_Slot]) -> int:
+        return sum(s.done for s in slots)
+
+    # ------------------------------------------------------------------ training
+
+    def _train_job(
+        self, checked: CheckedCode | None, *, steps: int, seed: int, mode: str
+    ) -> TrainJob:
+        cfg = dict(self.config.train_overrides)
+        cfg.update(
+            steps=steps,
+            seed=seed,
+            algo=self.config.algo,
+            mode=mode,
+            intrinsic_weight=self.weight,
+            lipschitz_mode=_MONITOR_MODE[self.config.feedback],
+        )
+        limit = training_limit_s(steps, self.config.candidate_timeout_s)
+        if limit is not None:
+            # The trainer stops itself at the limit and keeps its partial result;
+            # the executor kills it only if that fails (see _TIMEOUT_GRACE_S).
+            cfg.setdefault("time_limit_s", limit)
+        cfg.setdefault("memory_limit_mb", self.config.worker_memory_mb)
+        return TrainJob(
+            task=self.task.id,
+            config={k: v for k, v in cfg.items() if k in self._train_fields},
+            checked=checked,
+            task_files=tuple(self.config.task_files),
+            task_def=self.task.to_dict(),
+            # EUREKA's feedback: statistics of each reward component, computed in
+            # the worker since they run the generated code.
+            reward_components=self.method.reward_components and checked is not None,
+        )
+
+    def _run_jobs(self, jobs: dict[str, tuple[Path, TrainJob]], view: ProgressView) -> None:
+        """Train every job whose result.json is missing; write each as it ends."""
+        todo = [(key, d, job) for key, (d, job) in jobs.items() if not (d / rundir.RESULT).exists()]
+        if not todo:
+            return
+        keys = [key for key, _, _ in todo]
+        for key, _, job in todo:
+            rundir.append_event(self.run_dir, {"event": "train_start", "key": key})
+            view.add(key, int(job.config.get("steps", 0)))
+
+        curves: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(todo))}
+
+        def on_progress(index: int, info: dict[str, Any]) -> None:
+            if "eval" in info:  # kept as the curve of a worker that dies later
+                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+                return
+            view.update(keys[index], info)
+
+        kwargs = [{"payload": job.to_dict()} for _, _, job in todo]
+        timeouts = []
+        for _, _, job in todo:
+            limit = job.config.get("time_limit_s")
+            timeouts.append(None if limit is None else limit + _TIMEOUT_GRACE_S)
+        outcomes = self.executor.map(
+            run_candidate, kwargs, on_progress=on_progress, timeouts=timeouts
+        )
+        for index, outcome in outcomes:
+            key, d, job = todo[index]
+            result = self._as_result(outcome, job, curves[index])
+            rundir.write_result(d, result)
+            rundir.append_event(
+                self.run_dir,
+                {"event": "train_end", "key": key, "status": result.status, "score": result.score},
+            )
+            view.done(key, result)
+
+    def _as_result(
+        self, outcome: Any, job: TrainJob, curve: list[tuple[int, float]] | None = None
+    ) -> CandidateResult:
+        if isinstance(outcome, TaskFailure):
+            # The worker ended without a record: keep the curve it reported.
+            config = {"algo": self.config.algo, **job.config}
+            return failure_result(outcome, self.task.id, config, curve or ())
+        return CandidateResult.from_dict(outcome)
+
+    def _train_iteration(
+        self, it: int, slots: list[_Slot], view: ProgressView
+    ) -> list[CandidateRecord]:
+        jobs = {}
+        for slot in slots:
+            if slot.done:
+                job = self._train_job(
+                    slot.verdict.checked,
+                    steps=self.config.n_small,
+                    seed=self.config.search_seed,
+                    mode=self.method.mode,
+                )
+                d = rundir.candidate_dir(self.run_dir, it, slot.sample)
+                jobs[rundir.candidate_key(it, slot.sample)] = (d, job)
+        self._run_jobs(jobs, view)
+        return [self._candidate_record(it, slot) for slot in slots]
+
+    def _candidate_record(self, it: int, slot: _Slot) -> CandidateRecord:
+        """What the analysis prompt and the selection read about one candidate."""
+        record = CandidateRecord(
+            iteration=it,
+            sample=slot.sample,
+            error=slot.reasons[-1] if slot.reasons else "",
+            source_dim=self.task.source_dim,
+        )
+        if slot.done:
+            checked = slot.verdict.checked
+            path = rundir.candidate_dir(self.run_dir, it, slot.sample) / rundir.RESULT
+            result = CandidateResult.from_json(path.read_text(encoding="utf-8"))
+            return dataclasses.replace(
+                record,
+                code=checked.code,
+                score=result.score,
+                status=result.status,
+                error=result.error,
+                lipschitz=list(result.lipschitz),
+                lipschitz_names=list(result.lipschitz_names),
+                source_dim=result.lipschitz_source_dim or self.task.source_dim,
+                n_features=checked.n_features,
+                spectral_norm=result.spectral_norm,
+                episode_stats=result.episode_stats,
+                components=result.episode_stats.get("reward_components", {}),
+            )
+        if slot.answers:
+            from lesr_torchrl.codegen import extract_code
+
+            try:
+                return dataclasses.replace(record, code=extract_code(slot.answers[-1]))
+            except Exception:  # no code block at all: the error says so
+                pass
+        return record
+
+    # ---------------------------------------------------------- selection, final
+
+    def _select(self, everything: list[CandidateRecord]) -> CandidateRecord | None:
+        best_dir = rundir.best_dir(self.run_dir)
+        ok = [c for c in everything if c.status == "ok" and math.isfinite(c.score)]
+        if not ok:
+            rundir.write_json(
+                best_dir / rundir.SUMMARY,
+                {"found": False, "reason": "no candidate trained successfully"},
+            )
+            return None
+        # Highest score; the earliest candidate wins a tie.
+        best = max(ok, key=lambda c: (c.score, -c.iteration, -c.sample))
+        d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
+        rundir.write_text(best_dir / rundir.CODE, best.code)
+        summary = {
+            "found": True,
+            "iteration": best.iteration,
+            "sample": best.sample,
+            "score": best.score,
+            "n_features": best.n_features,
+            "lipschitz": best.lipschitz,
+            "lipschitz_names": best.lipschitz_names,
+            "source_dim": best.source_dim,
+            "candidate_dir": str(d.relative_to(self.run_dir)),
+        }
+        rundir.write_json(best_dir / rundir.SUMMARY, summary)
+        return best
+
+    def _final(self, best: CandidateRecord | None, view: ProgressView) -> None:
+        jobs = {}
+        checked = None
+        if best is not None:
+            d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
+            checked = CheckedCode.from_dict(rundir.read_json(d / rundir.CHECK)["checked"])
+        n_final = self.config.n_final
+        for seed in self.config.seeds:
+            if checked is not None:
+                job = self._train_job(
+                    checked, steps=n_final, seed=seed, mode=self.method.final_mode
+                )
+                key = rundir.final_key("best", seed)
+                jobs[key] = (rundir.final_run_dir(self.run_dir, "best", seed), job)
+            job = self._train_job(None, steps=n_final, seed=seed, mode="baseline")
+            key = rundir.final_key("baseline", seed)
+            jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
+        self._run_jobs(jobs, view)
+        summary = self._final_summary(best is not None)
+        rundir.write_json(rundir.final_dir(self.run_dir) / rundir.SUMMARY, summary)
+
+    def _final_summary(self, have_best: bool) -> dict[str, Any]:
+        def arm(name: str) -> dict[str, Any]:
+            scores, statuses = [], []
+            for seed in self.config.seeds:
+                path = rundir.final_run_dir(self.run_dir, name, seed) / rundir.RESULT
+                r = CandidateResult.from_json(path.read_text(encoding="utf-8"))
+                scores.append(r.score)
+                statuses.append(r.status)
+            mean, std = mean_std(scores)
+            return {"scores": scores, "statuses": statuses, "mean": mean, "std": std}
+
+        baseline = arm("baseline")
+        ours = arm("best") if have_best else None
+        metric = self.task.metric
+        return {
+            "task": self.task.id,
+            "metric": metric,
+            "improvement_name": "PI" if metric == "success" else "RPI",
+            "seeds": list(self.config.seeds),
+            "n_final": self.config.n_final,
+            "algo": self.config.algo,
+            "method": self.method.name,
+            "baseline": baseline,
+            "best": ours,
+            "improvement": (
+                improvement(ours["mean"], baseline["mean"], metric) if ours else float("nan")
+            ),
+        }
