@@ -940,7 +940,8 @@ def save_result(result: CandidateResult, directory: str | os.PathLike) -> Path:
         The path of ``result.json``.
 
     Examples:
-        >>>         >>> from lesr_torchrl.results import CandidateResult
+        >>> import tempfile
+        >>> from lesr_torchrl.results import CandidateResult
         >>> r = CandidateResult(task="Swimmer-v5", algo="td3", seed=0, eval_curve=[(5000, 1.5)])
         >>> save_result(r, tempfile.mkdtemp()).name
         'result.json'
