@@ -6,7 +6,9 @@ back the statistics of each reward component. This module holds the pieces that
 make that baseline run through the same checker, transforms and training as LESR:
 
 1. :func:`eureka_initial_prompt` and :func:`eureka_feedback_prompt` build the
-   prompts (``templates/eureka_initial.txt`` and ``templates/eureka_feedback.txt``).
+   prompts (``templates/eureka_initial.txt`` and ``templates/eureka_feedback.txt``,
+   filled by :func:`lesr_torchrl.prompts.builders.task_fields`);
+   :func:`eureka_retry_prompt` answers a rejected reward function.
 2. The answer defines ``compute_reward(s) -> (total, {component: value})``.
    :func:`eureka_answer_to_pair` turns it into an ordinary LESR pair: an identity
    ``revise_state`` (no extra features) and an ``intrinsic_reward`` returning the
@@ -16,8 +18,11 @@ make that baseline run through the same checker, transforms and training as LESR
 3. :func:`component_statistics` computes each component's mean, std, min and max
    over a batch of states, the numbers the feedback prompt reports.
 4. :func:`offline_reward_answer` writes a reward function from the task's dimension
-   tags without an LLM, so the baseline runs offline (as the offline proposer does
-   for LESR).
+   tags without an LLM, and :class:`OfflineRewardWriter` answers requests with it,
+   so the baseline runs offline (as the offline proposer does for LESR).
+
+The search drives all of it through
+:class:`lesr_torchrl.search.methods.EurekaMethod`.
 
 Generated code runs only where LESR code runs: :func:`component_statistics` loads
 the code with the codegen's restricted loader, so call it in a worker (the same

@@ -252,8 +252,8 @@ class SearchConfig:
         return self.samples, self.iterations
 
 
-# The training budgets of the presets. "smoke" runs the whole loop in about two
-# minutes on 2 cores (CI); "quick" is a real but small search on Swimmer-v5 in at
+# The training budgets of the presets. "smoke" runs the whole loop at the smallest
+# budget that still trains (CI); "quick" is a real but small search on Swimmer-v5 in at
 # most 15 minutes on 2 cores; "paper" is the paper's Table 5 (K=6, I=3, N_small=8e5,
 # N=1e6, 5 seeds, w from the task).
 PRESETS: dict[str, dict[str, Any]] = {
