@@ -51,24 +51,29 @@ class _Writer:
         return self.writer.propose(self.task, iteration=n // 2, sample=n)
 
 
+def _smoke_config(url: str, out: Path) -> SearchConfig:
+    """A two-by-two Hopper search against the fake API at ``url``."""
+    return SearchConfig(
+        task="Hopper-v5",
+        llm="anthropic",
+        llm_options={"base_url": url, "model": "claude-test", "max_retries": 0},
+        samples=2,
+        iterations=2,
+        n_small=150,
+        n_final=150,
+        seeds=(0,),
+        # In-process training: these tests are about the LLM side, and it saves the
+        # workers' start-up (the local and Ray executors have their own tests).
+        executor="inline",
+        train_overrides={"random_steps": 100, "eval_every": 75, "eval_episodes": 1},
+        out=str(out),
+    )
+
+
 def test_fake_anthropic_drives_a_smoke_search(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setenv("ANTHROPIC_API_KEY", "test-key")
     with FakeAnthropic(_Writer()) as fake:
-        config = SearchConfig(
-            task="Hopper-v5",
-            llm="anthropic",
-            llm_options={"base_url": fake.url, "model": "claude-test", "max_retries": 0},
-            samples=2,
-            iterations=2,
-            n_small=150,
-            n_final=150,
-            seeds=(0,),
-            # In-process training: this test is about the LLM side, and it saves the
-            # workers' start-up (the local and Ray executors have their own tests).
-            executor="inline",
-            train_overrides={"random_steps": 100, "eval_every": 75, "eval_episodes": 1},
-            out=str(tmp_path / "run"),
-        )
+        config = _smoke_config(fake.url, tmp_path / "run")
         run_dir = run_search(config)
         requests = [r.body for r in fake.message_requests()]
     assert "test-key" not in (run_dir / "config.json").read_text()
@@ -139,19 +144,7 @@ def test_llm_outage_then_resume(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
         return writer(body)
 
     with FakeAnthropic(responder) as fake:
-        config = SearchConfig(
-            task="Hopper-v5",
-            llm="anthropic",
-            llm_options={"base_url": fake.url, "model": "claude-test", "max_retries": 0},
-            samples=2,
-            iterations=2,
-            n_small=150,
-            n_final=150,
-            seeds=(0,),
-            executor="inline",
-            train_overrides={"random_steps": 100, "eval_every": 75, "eval_episodes": 1},
-            out=str(tmp_path / "run"),
-        )
+        config = _smoke_config(fake.url, tmp_path / "run")
         with pytest.raises(LLMError) as err:
             run_search(config)
         assert any("lesr run --resume" in note for note in err.value.__notes__)
