@@ -60,7 +60,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     from typing import get_args, get_type_hints
 
     from lesr_torchrl.commands._flags import add_config_flags
-    from lesr_torchrl.search import EXECUTORS, FEEDBACKS, METHODS, MODES, PRESETS, SearchConfig
+    from lesr_torchrl.search import PRESETS, SearchConfig
     from lesr_torchrl.train import TrainConfig  # light: no torch at import
 
     parser = subparsers.add_parser(
@@ -104,14 +104,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         SearchConfig,
         exclude=_EXCLUDED,
         aliases=_ALIASES,
-        choices={
-            "method": METHODS,
-            "feedback": FEEDBACKS,
-            "mode": MODES,
-            "final_mode": MODES,
-            "executor": EXECUTORS,
-            "algo": get_args(get_type_hints(TrainConfig)["algo"]),
-        },
+        # the search's Literal fields give their own choices
+        choices={"algo": get_args(get_type_hints(TrainConfig)["algo"])},
         shown=dict.fromkeys(PRESETS["quick"], "the preset's"),
         helps={"task_files": "TOML/JSON task files whose tasks are registered first"},
     )
@@ -200,14 +194,14 @@ def run(args: argparse.Namespace) -> int:
         for note in notes:
             say(note, style=None)
         return 130 if isinstance(err, KeyboardInterrupt) else 1
-    import json
+    from lesr_torchrl import rundir
 
-    summary_path = run_dir / "final" / "summary.json"
+    summary_path = rundir.final_dir(run_dir) / rundir.SUMMARY
     out = Console()
     if summary_path.exists():
-        out.print(final_table(json.loads(summary_path.read_text(encoding="utf-8"))))
+        out.print(final_table(rundir.read_json(summary_path)))
     out.print(
-        f"run directory: {run_dir}  (report: {run_dir / 'report.md'})",
+        f"run directory: {run_dir}  (report: {run_dir / rundir.REPORT})",
         markup=False,
         highlight=False,
         soft_wrap=True,
