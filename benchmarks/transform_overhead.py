@@ -1,34 +1,37 @@
-"""Per-step cost of the LESR transform chain in a TorchRL rollout.
+"""Per-step cost of the LESR env a training run steps, against the bare TorchRL env.
 
-For Swimmer-v5 and Ant-v5, a ``SerialEnv`` of ``--num-envs`` sub-envs is rolled out
-with a fixed random action sequence (a policy that costs nothing, so the figure is
-the chain's cost against the env alone, the least favourable case) in four
-configurations built by ``lesr_torchrl.transforms.make_env``:
+For Swimmer-v5 and Ant-v5, one env (what every training run steps) and a ``SerialEnv``
+of ``--num-envs`` sub-envs are rolled out with a fixed random action sequence (a policy
+that costs nothing, so the figure is the env's cost alone, the least favourable case)
+in five configurations:
 
-- ``plain``: the same batched env with no transform at all;
-- ``baseline``: the LESR chain without a pair (same keys, ``r_i = 0``);
-- ``batched``: the LESR chain with an LLM-style pair called once per step on the
-  whole ``[num_envs, d]`` batch (the checker found it batch-safe);
+- ``plain``: torchrl's stock ``GymWrapper`` of the task's gymnasium env, no transform
+  (what a TorchRL user has before adding LESR);
+- ``base``: the task's base env as ``make_base_env`` builds it (its lean step, tested
+  equal to the stock one), no transform;
+- ``baseline``: ``make_env`` without a pair (the LESR chain, same keys, ``r_i = 0``);
+- ``batched``: ``make_env`` with an LLM-style pair called once per step on the whole
+  batch (the checker found it batch-safe);
 - ``per_row``: the same pair called once per sub-env.
 
-One single env (``num_envs = 1``, where both paths make one call; what a training
-run steps) is measured too, and its ratio is reported on its own line and under
-``single_env_overhead_ratio``. The envs with the chain are those a training run uses
-(``make_env``: the chain as one ``LesrTransform`` pass in a ``LesrEnv``); ``plain`` is
-the raw ``GymWrapper`` (or ``SerialEnv`` of them), float64 observations and all.
-Rounds are interleaved (plain, baseline, batched, per_row, plain, ...) so that load
-changes on the machine hit every configuration alike; the figures are medians over
-rounds. Each rollout is timed twice: by the process's CPU time (the rollout is one
-thread, so this is its compute, and it does not count the time other processes on a
-shared machine take the core) and by the wall clock. The overhead ratio is (time per
-step with the chain) / (time per step plain), from the CPU time; ``*_wall`` keys give
-the wall-clock ratios.
+Rounds are interleaved (plain, base, baseline, batched, per_row, plain, ...) so that
+load changes on the machine hit every configuration alike; the figures are medians over
+rounds. Each rollout is timed by the process's CPU time (the rollout is one thread, so
+this is its compute, and it does not count the time other processes on a shared
+machine take the core) and by the wall clock. ``pair_calls_us`` is the cost of the
+candidate's two function calls per state (through the callers that bound their
+values), measured alone on the states of the rollout: the floor of what the chain can
+cost.
+
+The headline, ``overhead_ratio``, is the single-env ratio ``batched / plain`` on
+Swimmer-v5 (CPU time); ``chain_ratio`` is ``batched / base`` (the chain alone on the
+same base env); the ``SerialEnv`` figures sit beside them under ``serial_*``.
 
     python benchmarks/transform_overhead.py --json benchmarks/results/transform_overhead.json \
         --md benchmarks/results/transform_overhead.md
 
-(``--quick``: shorter rollouts, fewer rounds, under a minute.) The headline (batched
-Swimmer-v5 ratio, ``overhead_ratio`` in the JSON) is printed last.
+(``--quick``: shorter rollouts, fewer rounds, under a minute.) The headline is printed
+last.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ def intrinsic_reward(updated_s):
     return updated_s[..., n + 1] - 0.01 * updated_s[..., n]
 """
 
-CONFIGS = ("plain", "baseline", "batched", "per_row")
+CONFIGS = ("plain", "base", "baseline", "batched", "per_row")
 
 
 class _Replay:
@@ -80,12 +83,11 @@ class _Replay:
 
 
 def _envs(task_id: str, num_envs: int):
-    from torchrl.envs import SerialEnv
+    from torchrl.envs import GymWrapper, SerialEnv
 
     from lesr_torchrl.codegen import check_code
-    from lesr_torchrl.tasks import get_task
-    from lesr_torchrl.transforms import make_env
-    from lesr_torchrl.transforms.factory import _make_base
+    from lesr_torchrl.tasks import get_task, make_gym_env
+    from lesr_torchrl.transforms import make_base_env, make_env
 
     task = get_task(task_id)
     verdict = check_code(PAIR, task)
@@ -95,17 +97,36 @@ def _envs(task_id: str, num_envs: int):
     if not code.batched:
         raise RuntimeError(f"the benchmark pair should be batch-safe on {task_id}")
     per_row = type(code)(**{**code.__dict__, "batched": False})
-    if num_envs == 1:
-        plain = _make_base(task, "cpu")
-    else:
-        plain = SerialEnv(num_envs, functools.partial(_make_base, task, "cpu"))
+
+    def stock():
+        return GymWrapper(make_gym_env(task), device="cpu")
+
+    def batch(make):
+        return make() if num_envs == 1 else SerialEnv(num_envs, make)
+
     envs = {
-        "plain": plain,
+        "plain": batch(stock),
+        "base": batch(functools.partial(make_base_env, task)),
         "baseline": make_env(task, None, mode="baseline", num_envs=num_envs),
         "batched": make_env(task, code, num_envs=num_envs),
         "per_row": make_env(task, per_row, num_envs=num_envs),
     }
     return task, envs
+
+
+def _pair_calls_us(env, steps: int) -> float:
+    """CPU microseconds per state of the pair's two calls through their callers."""
+    from lesr_torchrl.transforms import function_callers
+
+    revise, reward = function_callers(env)
+    states = env.rollout(steps, break_when_any_done=False)["source_state"]
+    states = states.reshape(-1, states.shape[-1]).double().numpy()
+    joint = [revise(s) for s in states]
+    start = time.process_time()
+    for s, u in zip(states, joint, strict=True):
+        revise(s)
+        reward(u)
+    return (time.process_time() - start) / len(states) * 1e6
 
 
 def measure(
@@ -138,6 +159,7 @@ def measure(
             env.rollout(steps, policy, break_when_any_done=False)
             cpu[name].append((time.process_time() - start_cpu) / steps * 1e6)
             wall[name].append((time.perf_counter() - start) / steps * 1e6)
+    cpu["pair_calls"] = [_pair_calls_us(envs["batched"], steps)]
     for env in envs.values():
         env.close()
     return (
@@ -161,7 +183,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     rows = []
     for task_id in ("Swimmer-v5", "Ant-v5"):
-        for num_envs in (args.num_envs, 1):
+        for num_envs in (1, args.num_envs):
             us, us_wall = measure(task_id, num_envs, steps, rounds)
             tag = f"{task_id}/{num_envs}env"
             results[tag] = {
@@ -170,32 +192,38 @@ def main(argv: list[str] | None = None) -> dict:
                 "ratio_batched": us["batched"] / us["plain"],
                 "ratio_per_row": us["per_row"] / us["plain"],
                 "ratio_baseline": us["baseline"] / us["plain"],
-                "ratio_batched_vs_baseline": us["batched"] / us["baseline"],
+                "ratio_base": us["base"] / us["plain"],
+                "chain_ratio": us["batched"] / us["base"],
                 "ratio_batched_wall": us_wall["batched"] / us_wall["plain"],
-                "ratio_per_row_wall": us_wall["per_row"] / us_wall["plain"],
             }
             rows.append(
                 [
                     task_id,
                     num_envs,
                     *(fmt(us[c]) for c in CONFIGS),
+                    fmt(us["pair_calls"] * num_envs),
                     fmt(us["batched"] / us["plain"]),
-                    fmt(us["per_row"] / us["plain"]),
+                    fmt(us["batched"] / us["base"]),
                     fmt(us["baseline"] / us["plain"]),
                     fmt(us_wall["batched"] / us_wall["plain"]),
                 ]
             )
     n = args.num_envs
-    results["overhead_ratio"] = results[f"Swimmer-v5/{n}env"]["ratio_batched"]
-    results["overhead_ratio_per_row"] = results[f"Swimmer-v5/{n}env"]["ratio_per_row"]
-    results["ant_overhead_ratio"] = results[f"Ant-v5/{n}env"]["ratio_batched"]
-    results["ant_overhead_ratio_per_row"] = results[f"Ant-v5/{n}env"]["ratio_per_row"]
-    results["single_env_overhead_ratio"] = results["Swimmer-v5/1env"]["ratio_batched"]
-    results["single_env_overhead_ratio_baseline"] = results["Swimmer-v5/1env"]["ratio_baseline"]
-    results["ant_single_env_overhead_ratio"] = results["Ant-v5/1env"]["ratio_batched"]
-    results["overhead_ratio_wall"] = results[f"Swimmer-v5/{n}env"]["ratio_batched_wall"]
-    headers = ["task", "envs", *(f"{c} cpu us/step" for c in CONFIGS)]
-    headers += ["batched/plain", "per_row/plain", "baseline/plain", "batched/plain (wall)"]
+    swimmer, ant = results["Swimmer-v5/1env"], results["Ant-v5/1env"]
+    results["overhead_ratio"] = swimmer["ratio_batched"]
+    results["overhead_ratio_per_row"] = swimmer["ratio_per_row"]
+    results["overhead_ratio_baseline"] = swimmer["ratio_baseline"]
+    results["overhead_ratio_wall"] = swimmer["ratio_batched_wall"]
+    results["chain_ratio"] = swimmer["chain_ratio"]
+    results["pair_calls_us"] = swimmer["us_per_step"]["pair_calls"]
+    results["chain_us"] = swimmer["us_per_step"]["batched"] - swimmer["us_per_step"]["base"]
+    results["ant_overhead_ratio"] = ant["ratio_batched"]
+    results["ant_chain_ratio"] = ant["chain_ratio"]
+    results["serial_overhead_ratio"] = results[f"Swimmer-v5/{n}env"]["ratio_batched"]
+    results["serial_overhead_ratio_per_row"] = results[f"Swimmer-v5/{n}env"]["ratio_per_row"]
+    results["ant_serial_overhead_ratio"] = results[f"Ant-v5/{n}env"]["ratio_batched"]
+    headers = ["task", "envs", *(f"{c} cpu us/step" for c in CONFIGS), "pair calls us/step"]
+    headers += ["batched/plain", "batched/base", "baseline/plain", "batched/plain (wall)"]
     table = markdown_table(headers, rows)
     print(table)
     write_json(args.json, results)
@@ -207,14 +235,18 @@ def main(argv: list[str] | None = None) -> dict:
             f"(medians), torch threads = 1.\n\n{table}\n"
         )
     print(
-        f"single env (Swimmer-v5): {results['single_env_overhead_ratio']:.3f} with the "
-        f"pair, {results['single_env_overhead_ratio_baseline']:.3f} without (baseline "
-        f"mode); Ant-v5: {results['ant_single_env_overhead_ratio']:.3f}"
+        f"{n}-env SerialEnv (Swimmer-v5): {results['serial_overhead_ratio']:.3f} batched, "
+        f"{results['serial_overhead_ratio_per_row']:.3f} per row; Ant-v5 single env: "
+        f"{results['ant_overhead_ratio']:.3f}"
     )
     print(
-        f"overhead_ratio (Swimmer-v5, {n} envs, batched path): {results['overhead_ratio']:.3f}"
-        f"  (per-row path: {results['overhead_ratio_per_row']:.3f}; wall clock, batched: "
-        f"{results['overhead_ratio_wall']:.3f})"
+        f"the chain alone (Swimmer-v5, batched / base): {results['chain_ratio']:.3f}, "
+        f"{results['chain_us']:.0f} us per step, of which the pair's two calls "
+        f"{results['pair_calls_us']:.0f} us"
+    )
+    print(
+        f"overhead_ratio (Swimmer-v5, single env, make_env with the pair / stock "
+        f"GymWrapper): {results['overhead_ratio']:.3f}"
     )
     return results
 

@@ -98,9 +98,12 @@ class TrainConfig:
             followed by as many updates as it has steps, so the update ratio stays
             Fujimoto's one update per env step while the acting policy lags the
             learner by at most ``frames_per_batch - 1`` updates. 1 is Fujimoto's loop
-            exactly; 50 (our default) amortises the collector's per-batch cost (about
-            2 ms per batch here: on HalfCheetah-v5 the loop ran at ~0.75x the plain
-            loop's steps/s with 1 and ~1.0x with 50, same update code).
+            exactly; 50 (our default) amortises the collector's per-batch cost
+            (benchmarks/td3_throughput.py measures both).
+        fused: the env's chain: ``True`` the fused one-pass chain on the base env's lean
+            step (tested equal to the stock pieces), ``False`` torchrl's stock
+            ``GymWrapper``, ``TransformedEnv`` and transforms (``CatTensors``,
+            ``RewardSum``); ``None``: fused on the tested torchrl / tensordict versions.
         ppo_minibatch: PPO minibatch (DRL-code-pytorch ``mini_batch_size`` 64).
         ppo_epochs: PPO epochs per batch (DRL-code-pytorch ``K_epochs`` 10).
         gae_lambda: PPO GAE lambda (DRL-code-pytorch ``lamda`` 0.95).
@@ -162,6 +165,7 @@ class TrainConfig:
     policy_delay: int = 2
     loss: Literal["fast", "stock"] = "fast"
     frames_per_batch: int = 50
+    fused: bool | None = None
     ppo_minibatch: int = 64
     ppo_epochs: int = 10
     gae_lambda: float = 0.95
@@ -238,6 +242,7 @@ _FIELD_RULES: dict[str, tuple[str, Any]] = {
     "policy_delay": ("int", 1),
     "loss": ("choice", ("fast", "stock")),
     "frames_per_batch": ("int", 1),
+    "fused": ("bool?", None),
     "ppo_minibatch": ("int", 1),
     "ppo_epochs": ("int", 1),
     "gae_lambda": ("float", 0.0),
@@ -457,7 +462,10 @@ class _Run:
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
         kwargs = dict(
-            mode=cfg.mode, intrinsic_weight=cfg.intrinsic_weight, call_limit=cfg.call_limit_s
+            mode=cfg.mode,
+            intrinsic_weight=cfg.intrinsic_weight,
+            call_limit=cfg.call_limit_s,
+            fused=cfg.fused,
         )
         self.env = make_env(self.task, self.code, seed=cfg.seed, **kwargs)
         # The evaluation's episodes are played side by side (one policy call per step).
@@ -467,73 +475,32 @@ class _Run:
         self.callers = function_callers(self.env)
         self.key = policy_key(cfg.mode)
         obs_dim = self.env.observation_spec[self.key].shape[-1]
-        action_spec = self.env.action_spec
-        if cfg.algo == "td3":
-            from lesr_torchrl.objectives import make_td3
+        from lesr_torchrl.objectives import make_parts
 
-            self.parts = make_td3(
-                obs_dim,
-                action_spec,
-                obs_key=self.key,
-                hidden=cfg.hidden,
-                actor_lr=cfg.lr,
-                critic_lr=cfg.lr,
-                gamma=cfg.gamma,
-                tau=cfg.tau,
-                policy_noise=cfg.policy_noise,
-                noise_clip=cfg.noise_clip,
-                expl_noise=cfg.expl_noise,
-                policy_delay=cfg.policy_delay,
-                loss=cfg.loss,
-            )
-            self.collect_policy = self.parts.exploration_policy
-        elif cfg.algo == "sac":
-            from lesr_torchrl.objectives import make_sac
-
-            self.parts = make_sac(
-                obs_dim,
-                action_spec,
-                obs_key=self.key,
-                hidden=cfg.hidden,
-                lr=cfg.lr,
-                gamma=cfg.gamma,
-                tau=cfg.tau,
-            )
-            self.collect_policy = self.parts.actor
-        else:
-            from torchrl.envs.transforms import ClipTransform
-
-            from lesr_torchrl.objectives import make_ppo
-            from lesr_torchrl.objectives._nets import action_bounds
-
-            self.parts = make_ppo(
-                obs_dim,
-                action_spec,
-                obs_key=self.key,
-                hidden=cfg.hidden,
-                lr=cfg.lr,
-                gamma=cfg.gamma,
-                lmbda=cfg.gae_lambda,
-                clip_epsilon=cfg.clip_epsilon,
-                entropy_coef=cfg.entropy_coef,
-                epochs=cfg.ppo_epochs,
-                minibatch_size=cfg.ppo_minibatch,
-                max_grad_norm=cfg.max_grad_norm,
-            )
-            low, high = action_bounds(action_spec)
-            # the Gaussian sample is clipped for the env only; the loss sees the sample
-            if bool((low == low[0]).all() and (high == high[0]).all()):
-                self.env.append_transform(
-                    ClipTransform(
-                        in_keys_inv=["action"],
-                        out_keys_inv=["action"],
-                        low=float(low[0]),
-                        high=float(high[0]),
-                    )
-                )
-            else:  # ClipTransform takes scalar bounds only
-                _log.warning("non-uniform action bounds: PPO actions go to the env unclipped")
-            self.collect_policy = self.parts.actor
+        self.parts = make_parts(
+            cfg.algo,
+            obs_dim,
+            self.env.action_spec,
+            obs_key=self.key,
+            hidden=cfg.hidden,
+            lr=cfg.lr,
+            gamma=cfg.gamma,
+            tau=cfg.tau,
+            policy_noise=cfg.policy_noise,
+            noise_clip=cfg.noise_clip,
+            expl_noise=cfg.expl_noise,
+            policy_delay=cfg.policy_delay,
+            loss=cfg.loss,
+            gae_lambda=cfg.gae_lambda,
+            clip_epsilon=cfg.clip_epsilon,
+            entropy_coef=cfg.entropy_coef,
+            ppo_epochs=cfg.ppo_epochs,
+            ppo_minibatch=cfg.ppo_minibatch,
+            max_grad_norm=cfg.max_grad_norm,
+        )
+        extra = self.parts.env_transform(self.env.action_spec)
+        if extra is not None:
+            self.env.append_transform(extra)
         self._build_logger()
 
     def _build_logger(self) -> None:
@@ -566,7 +533,7 @@ class _Run:
     # -- the loop ----------------------------------------------------------------
     def execute(self) -> None:
         self._build()
-        if self.cfg.algo == "ppo":
+        if self.parts.on_policy:
             self._on_policy()
         else:
             self._off_policy()
@@ -582,7 +549,9 @@ class _Run:
         cfg, parts = self.cfg, self.parts
         fpb = _batch_frames(cfg)
         random_frames = cfg.random_steps
-        collector = _make_collector(self.env, self.collect_policy, fpb, cfg.steps, random_frames)
+        collector = _make_collector(
+            self.env, self.parts.collect_policy, fpb, cfg.steps, random_frames
+        )
         self.collector = collector
         self._monitor(collector)
         rb = ReplayBuffer(
@@ -590,9 +559,7 @@ class _Run:
         )
         keys = [self.key, "action"]
         next_keys = [self.key, "reward", "terminated", "done"]
-        # TD3's fast path samples plain tensors; SAC and loss="stock" use rb.sample()
-        direct = cfg.algo == "td3" and cfg.loss == "fast"
-        sample_fn = _DirectSampler(rb, cfg.batch_size, self.key) if direct else rb.sample
+        sample_fn = parts.sampler(rb, cfg.batch_size)
         updates = 0
         next_eval = cfg.eval_every
         q_sum, q_n = 0.0, 0
@@ -603,16 +570,8 @@ class _Run:
             self.frames += batch.numel()
             target_updates = max(0, self.frames - cfg.random_steps)
             while updates < target_updates:
-                sample = sample_fn()
                 updates += 1
-                # Fujimoto's total_it % policy_freq == 0; SAC updates its actor every time
-                actor = cfg.algo != "td3" or updates % parts.policy_delay == 0
-                if direct:
-                    q, a = parts.update_tensors(*sample, update_actor=actor)
-                elif cfg.algo == "td3":
-                    q, a = parts.update(sample, update_actor=actor)
-                else:
-                    q, a = parts.update(sample)
+                q, a, actor = parts.learn(sample_fn(), updates)
                 if not math.isfinite(q) or (actor and not math.isfinite(a)):
                     self.nonfinite_losses += 1
                     # update k runs at env step random_steps + k (one update per step)
@@ -637,7 +596,7 @@ class _Run:
     def _on_policy(self) -> None:
         cfg, parts = self.cfg, self.parts
         fpb = max(1, min(cfg.batch_size, cfg.steps))
-        collector = _make_collector(self.env, self.collect_policy, fpb, cfg.steps, 0)
+        collector = _make_collector(self.env, self.parts.collect_policy, fpb, cfg.steps, 0)
         self.collector = collector
         self._monitor(collector)
         next_eval = cfg.eval_every
@@ -645,7 +604,7 @@ class _Run:
             self._episode_stats(batch.reshape(-1))
             self.frames += batch.numel()
             lr = cfg.lr * max(0.0, 1.0 - (self.frames - fpb) / cfg.steps) if cfg.lr_decay else None
-            q, a = parts.update(batch, lr=lr)
+            q, a = parts.learn_batch(batch, lr=lr)
             if not math.isfinite(q) or not math.isfinite(a):
                 self.nonfinite_losses += 1
                 raise _Diverged(self.frames, f"loss (critic {q!r}, actor {a!r})")
@@ -800,7 +759,7 @@ class _Run:
             except Exception:  # a monitor that saw no full trajectory yet
                 _log.warning("no Lipschitz summary:\n%s", traceback.format_exc())
         if self.parts is not None:
-            r.spectral_norm = _critic_spectral_norm(self.parts)
+            r.spectral_norm = self.parts.critic_spectral_norm()
         if self.collector is not None:
             self.collector.shutdown()
         for env in (self.env, self.eval_env):
@@ -837,59 +796,12 @@ def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps
         exploration_type=ExplorationType.RANDOM,
         auto_register_policy_transforms=False,
         # Training runs on the CPU: naming the device spares the collector a
-        # tensordict cast to the storing device on every step (~0.1 ms).
+        # tensordict cast to the storing device on every step.
         device="cpu",
-        # No trajectory ids (~0.1 ms per step): one env, batches in time order, so
+        # No trajectory ids (a per-step cost): one env, batches in time order, so
         # the LipschitzMonitor splits episodes by done/truncated alone.
         track_traj_ids=False,
     )
-
-
-class _DirectSampler:
-    """Uniform sampling with replacement from a torchrl ``ReplayBuffer``'s storage,
-    indexing its tensors directly (plain tensors for ``TD3Parts.update_tensors``).
-
-    The buffer's own ``sample()`` draws the same distribution (``RandomSampler``:
-    uniform, with replacement, as Fujimoto's ``np.random.randint``) but spends about
-    0.2 ms per batch in sampler and TensorDict machinery; this reads the storage's
-    tensors once and indexes them (about 0.07 ms). Used by the fast path; ``loss="stock"`` samples
-    with ``ReplayBuffer.sample``.
-    """
-
-    def __init__(self, rb, batch_size: int, key: str):
-        self.rb, self.batch_size, self.key = rb, batch_size, key
-        self._tensors = None
-
-    def __call__(self):
-        """``(obs, action, reward, next_obs, terminated)`` of ``batch_size`` transitions."""
-        import torch
-
-        if self._tensors is None:
-            data = self.rb.storage._storage  # preallocated by the first extend
-            k = self.key
-            keys = [k, "action", ("next", "reward"), ("next", k), ("next", "terminated")]
-            self._tensors = [data.get(key) for key in keys]
-        idx = torch.randint(0, len(self.rb), (self.batch_size,))
-        return tuple(t[idx] for t in self._tensors)
-
-
-def _critic_spectral_norm(parts) -> float:
-    """Spectral-norm bound of the (first) critic, from the weights the loss trained."""
-    import copy
-
-    from lesr_torchrl.monitor import spectral_norm_bound
-
-    loss = parts.loss
-    if hasattr(loss, "qvalue_network_params"):  # TD3/SAC: stacked twin critics, take Q1
-        module = copy.deepcopy(loss.qvalue_network)
-        loss.qvalue_network_params.detach()[0].to_module(module)
-    else:  # PPO: the state-value network
-        module = parts.critic
-    try:
-        return float(spectral_norm_bound(module))
-    except Exception:
-        _log.warning("no spectral norm bound:\n%s", traceback.format_exc())
-        return float("nan")
 
 
 def _config_dict(config: TrainConfig) -> dict[str, Any]:

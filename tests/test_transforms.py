@@ -528,6 +528,57 @@ def test_fused_chain_equals_the_single_job_transforms(task_id):
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
 
 
+_PAIR_ANY_TASK = """
+import numpy as np
+def revise_state(s):
+    return np.concatenate([s, [np.tanh(s[0]), s[1] * s[-1]]])
+def intrinsic_reward(updated_s):
+    return float(np.tanh(updated_s[-2]))
+"""
+
+
+@pytest.mark.parametrize("mode", [m for m in MODES if m != "baseline"] + ["baseline"])
+@pytest.mark.parametrize("task_id", [t.id for t in list_tasks()])
+def test_fused_env_equals_the_stock_composition(task_id, mode):
+    """make_env's fused chain (LesrTransform in a LesrEnv on the lean base step) gives
+    the keys, values and specs of torchrl's stock pieces: GymWrapper, TransformedEnv,
+    Compose(SourceState, StateRepresentation, CatTensors(sort=False), IntrinsicReward,
+    RewardSum), for every task and mode, across an episode end."""
+    from lesr_torchrl.transforms.factory import _StockTaskChain
+
+    task = short(get_task(task_id), 5)
+    code = None if mode == "baseline" else check_code(_PAIR_ANY_TASK, get_task(task_id)).checked
+    fused = make_env(task, code, mode=mode, fused=True)
+    stock = make_env(task, code, mode=mode, fused=False)
+    assert isinstance(stock.transform, _StockTaskChain) and type(stock) is TransformedEnv
+    assert fused.full_observation_spec == stock.full_observation_spec
+    assert fused.full_reward_spec == stock.full_reward_spec
+    assert fused.full_state_spec == stock.full_state_spec
+    steps = 12
+    actions = actions_for(task, steps)
+    fused.set_seed(0)
+    stock.set_seed(0)
+    a = fused.rollout(steps, Replay(actions), break_when_any_done=False)
+    b = stock.rollout(steps, Replay(actions), break_when_any_done=False)
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    for key in b.keys(True, True):
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    assert bool(a["next", "done"].any())
+
+
+def test_fused_on_an_untested_torchrl_is_a_clear_choice(monkeypatch, caplog):
+    from lesr_torchrl.transforms import _internals
+
+    monkeypatch.setattr(_internals, "versions", lambda: ("0.99.0", "0.99.0"))
+    monkeypatch.setattr(_internals, "_warned", [])
+    with pytest.raises(RuntimeError, match=r"fused=False .*constraints.txt"):
+        make_env("Swimmer-v5", mode="baseline", fused=True)
+    env = make_env("Swimmer-v5", mode="baseline")  # None: the stock pieces, said once
+    assert type(env) is TransformedEnv and "stock transforms" in caplog.text
+    assert type(env.base_env).__name__ == "GymWrapper"  # the stock step too
+    assert env.rollout(3)["next", "joint_state"].shape == (3, 8)
+
+
 def test_partial_steps_and_appended_inverse_transforms(swimmer):
     """break_when_all_done (partial steps) and an action transform appended later."""
     from torchrl.envs import ClipTransform

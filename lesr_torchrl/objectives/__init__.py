@@ -9,6 +9,7 @@ equal to the stock module in values and gradients.
 from __future__ import annotations
 
 from lesr_torchrl.objectives._nets import ScaledTanh
+from lesr_torchrl.objectives.parts import Learner, make_parts
 from lesr_torchrl.objectives.ppo import PPOParts, RunningNorm, make_ppo
 from lesr_torchrl.objectives.sac import SACParts, make_sac
 from lesr_torchrl.objectives.td3 import (
@@ -23,11 +24,13 @@ __all__ = [
     "FastGaussianNoise",
     "FastTD3Loss",
     "ForeachSoftUpdate",
+    "Learner",
     "PPOParts",
     "RunningNorm",
     "SACParts",
     "ScaledTanh",
     "TD3Parts",
+    "make_parts",
     "make_ppo",
     "make_sac",
     "make_td3",

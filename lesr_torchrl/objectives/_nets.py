@@ -92,8 +92,8 @@ class DirectWriteModule(TensorDictModule):
 
     tensordict 0.14's ``TensorDictModule`` passes every output through
     ``TensorDict.from_any``, which calls ``importlib.util.find_spec("pandas")`` each
-    time (a file-system scan when pandas is absent): 0.2-0.5 ms per call, paid once
-    per env step by the policy and per evaluation step. Plain tensor outputs need
+    time (a file-system scan when pandas is absent), paid once per env step by the
+    policy and per evaluation step. Plain tensor outputs need
     none of it; anything else takes the parent's path.
 
     Examples:

@@ -4,8 +4,9 @@
 (https://github.com/sfujim/TD3, ``TD3.py``), the stock loss, the two Adam optimizers
 and the Polyak target updater. :class:`FastTD3Loss` is a thin subclass of the stock
 ``TD3Loss`` that computes the same losses on plain tensors: the stock module spends
-about 4 ms per update on vmap, TensorDictModule call handling, parameter swapping
-and ``step_mdp``, and its actor loss runs both critics though only Q1 enters it. The
+much of an update on vmap, TensorDictModule call handling, parameter swapping and
+``step_mdp`` (benchmarks/td3_throughput.py measures it), and its actor loss runs both
+critics though only Q1 enters it. The
 subclass shares the stock module's parameters, targets and RNG use, so the
 optimizers and ``SoftUpdate`` work on it unchanged; ``tests/test_objectives.py``
 checks that values and gradients equal the stock module's on the same batch.
@@ -108,7 +109,7 @@ class FastTD3Loss(TD3Loss):
         self._q_keys = _linear_keys(qvalue_network)
 
     # The parameter objects are those the optimizers and SoftUpdate update in place, so
-    # the lists of them are built once (a nested-key lookup costs ~3 us, ~30 per update);
+    # the lists of them are built once (about 30 nested-key lookups per update otherwise);
     # moving the module (``_apply``: ``.to()``, ``.double()``...) rebuilds them.
     _param_cache: dict | None = None
 
@@ -236,9 +237,8 @@ class FastGaussianNoise(AdditiveGaussianModule):
     ``action + sigma * N(mean, std)``, clamped to the action box: what the stock
     ``_add_noise`` computes (``torch.normal(mean, std)``, then ``spec.project``), with
     the same draws from the same generator (``randn * std + mean``). The stock path
-    spends about 0.1 ms per env step in ``Bounded.project`` (an ``is_in`` check
-    before the clamp) and in broadcasting ``mean``/``std``; this one reads the
-    bounds once. Exploration type handling, ``sigma`` annealing (``step()``) and the
+    runs ``Bounded.project`` (an ``is_in`` check before the clamp) and broadcasts
+    ``mean``/``std`` on every env step; this one reads the bounds once. Exploration type handling, ``sigma`` annealing (``step()``) and the
     spec are the parent's. ``tests/test_objectives.py`` checks equality with the
     stock module.
 

@@ -379,7 +379,7 @@ class _Search:
         return {
             "error": error,
             "task_id": self.task.id,
-            "task": self.task,
+            "task": self.task.to_dict(),  # plain values: requests cross processes
             "iteration": it,
             "sample": sample,
             "kind": kind,

@@ -22,7 +22,7 @@ _log = logging.getLogger(__name__)
 
 
 def _ensure_registered(env_id: str) -> None:
-    """Register gymnasium-robotics' ids on first use (its import costs ~1 s)."""
+    """Register gymnasium-robotics' ids on first use (its import is slow)."""
     import gymnasium as gym
 
     if env_id in gym.registry or ":" in env_id:

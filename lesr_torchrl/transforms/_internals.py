@@ -23,7 +23,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Unbounded
 from torchrl.envs import GymWrapper
 
-__all__ = ["TESTED", "LeanGymWrapper", "internals_tested", "versions"]
+__all__ = ["TESTED", "LeanGymWrapper", "internals_tested", "resolve_fused", "versions"]
 
 _log = logging.getLogger(__name__)
 
@@ -49,6 +49,42 @@ def internals_tested() -> bool:
     return (_major_minor(tr), _major_minor(td)) == TESTED
 
 
+def resolve_fused(fused: bool | None) -> bool:
+    """Whether to build the fused chain: ``None`` picks it on the tested versions and
+    torchrl's stock transforms elsewhere (logged once); ``True`` on an untested version
+    is an error naming both ways out.
+
+    Examples:
+        >>> resolve_fused(False)
+        False
+    """
+    if fused is not None and not fused:
+        return False
+    if internals_tested():
+        return True
+    tr, td = versions()
+    tested = "torchrl {}.{} and tensordict {}.{}".format(*TESTED[0], *TESTED[1])
+    if fused:
+        raise RuntimeError(
+            f"the fused LESR chain was written for {tested}, not the installed torchrl {tr} / "
+            f"tensordict {td}: pass fused=False (torchrl's stock transforms) or install "
+            "the tested versions (constraints.txt)"
+        )
+    if not _warned:
+        _warned.append(True)
+        _log.warning(
+            "torchrl %s / tensordict %s are not the tested %s: the LESR env uses "
+            "torchrl's stock transforms (fused=False)",
+            tr,
+            td,
+            tested,
+        )
+    return False
+
+
+_warned: list[bool] = []
+
+
 class LeanGymWrapper(GymWrapper):
     """``GymWrapper`` whose step builds its output directly when that is exact.
 
@@ -62,8 +98,7 @@ class LeanGymWrapper(GymWrapper):
     Examples:
         >>> import gymnasium as gym
         >>> env = LeanGymWrapper(gym.make("Swimmer-v5"), device="cpu")
-        >>> env.set_seed(0)
-        1
+        >>> _ = env.set_seed(0)
         >>> env.rollout(3)["next", "observation"].shape
         torch.Size([3, 8])
     """

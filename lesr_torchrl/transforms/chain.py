@@ -3,8 +3,8 @@
 :class:`LesrTransform` does, per step, what ``Compose(SourceState, StateRepresentation,
 IntrinsicReward)`` does, with the same keys, values, specs and errors, in one pass:
 on a small env the cost of a transform chain is bookkeeping (a transform call, a
-``TensorDict`` lookup, a torch op on a ``[1]`` tensor each cost about a microsecond,
-as much as the arithmetic), so the pass reads each input once, computes in numpy on
+``TensorDict`` lookup, a torch op on a ``[1]`` tensor each cost as much as the
+arithmetic), so the pass reads each input once, computes in numpy on
 views of the env's tensors and writes every output with one unvalidated
 ``TensorDict`` assignment. The small transforms stay available and composable; this
 one is built from them and takes their configuration.

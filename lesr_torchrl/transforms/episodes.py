@@ -56,8 +56,7 @@ class EpisodeBatch(EnvBase):
         >>> import functools
         >>> from lesr_torchrl.transforms import make_base_env
         >>> env = EpisodeBatch(functools.partial(make_base_env, "Swimmer-v5"), 3)
-        >>> env.set_seed(0)
-        1
+        >>> _ = env.set_seed(0)
         >>> td = env.rollout(2)
         >>> td["next", "observation"].shape, td["next", "done"].shape
         (torch.Size([3, 2, 8]), torch.Size([3, 2, 1]))

@@ -32,6 +32,7 @@ from torchrl.envs.transforms import Compose, Transform
 
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
+from lesr_torchrl.transforms._internals import resolve_fused
 from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
@@ -110,6 +111,7 @@ def lesr_transforms(
     mode: str = "lesr",
     intrinsic_weight: float | None = None,
     call_limit: float | None = None,
+    fused: bool = True,
 ) -> Compose:
     """The chain that turns a task's raw env into the LESR env.
 
@@ -138,6 +140,10 @@ def lesr_transforms(
             :func:`call_limit_s`: ``None`` derives it from the checker's timing, ``inf``
             means none). The intrinsic reward is bounded as the checker bounds it:
             ``|r_i| <= REWARD_BOUND`` (100), clamped and counted beyond.
+        fused: ``True``: the one-pass :class:`~lesr_torchrl.transforms.LesrTransform`;
+            ``False``: torchrl's stock composition of the small transforms,
+            ``Compose(SourceState, StateRepresentation, CatTensors(sort=False),
+            IntrinsicReward, RewardSum)`` (same keys and values, tested).
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task
@@ -157,13 +163,12 @@ def lesr_transforms(
     d = task.source_dim
     source = SourceState(task.obs_parts)
     if mode == "baseline":
-        return _TaskChain(
+        return _chain(
             task,
-            LesrTransform(
-                source,
-                StateRepresentation(None, source_dim=d, n_features=0),
-                IntrinsicReward(None, intrinsic_weight=0.0),
-            ),
+            fused,
+            source,
+            StateRepresentation(None, source_dim=d, n_features=0, joint_key=_joint(fused)),
+            IntrinsicReward(None, intrinsic_weight=0.0, episode_keys=_episodes(fused)),
         )
     if code is None:
         raise ValueError(
@@ -184,31 +189,72 @@ def lesr_transforms(
         "no_intrinsic": (1.0, 0.0),
         "intrinsic_only": (0.0, 1.0),
     }.get(mode, (1.0, w))
-    return _TaskChain(
+    return _chain(
         task,
-        LesrTransform(
-            source,
-            StateRepresentation(
-                revise_state,
-                source_dim=d,
-                n_features=code.n_features,
-                batched=code.batched,
-                call_limit_s=limit,
-            ),
-            IntrinsicReward(
-                intrinsic_reward,
-                intrinsic_weight=weight,
-                extrinsic_weight=extrinsic_weight,
-                batched=code.batched,
-                reward_bound=REWARD_BOUND,
-                call_limit_s=limit,
-            ),
+        fused,
+        source,
+        StateRepresentation(
+            revise_state,
+            source_dim=d,
+            n_features=code.n_features,
+            batched=code.batched,
+            call_limit_s=limit,
+            joint_key=_joint(fused),
+        ),
+        IntrinsicReward(
+            intrinsic_reward,
+            intrinsic_weight=weight,
+            extrinsic_weight=extrinsic_weight,
+            batched=code.batched,
+            reward_bound=REWARD_BOUND,
+            call_limit_s=limit,
+            episode_keys=_episodes(fused),
         ),
     )
 
 
-class _TaskChain(LesrCompose):
-    """The task's chain: a :class:`LesrCompose` that checks the env it is put on.
+_JOINT_KEY = "joint_state"
+_EPISODE_KEYS = ("episode_extrinsic_reward", "episode_intrinsic_reward")
+
+
+def _joint(fused: bool) -> str | None:
+    # The stock chain builds the joint state with CatTensors.
+    return _JOINT_KEY if fused else None
+
+
+def _episodes(fused: bool) -> tuple[str, str] | None:
+    # The stock chain sums the episodes with RewardSum.
+    return _EPISODE_KEYS if fused else None
+
+
+def _chain(
+    task: Task,
+    fused: bool,
+    source: SourceState,
+    representation: StateRepresentation,
+    reward: IntrinsicReward,
+) -> Compose:
+    if fused:
+        return _TaskChain(task, LesrTransform(source, representation, reward))
+    from torchrl.envs.transforms import CatTensors, RewardSum
+
+    parts = [source.out_keys[0]]
+    if representation.features_key is not None:
+        parts.append(representation.features_key)
+    return _StockTaskChain(
+        task,
+        source,
+        representation,
+        CatTensors(parts, _JOINT_KEY, del_keys=False, sort=False),
+        reward,
+        RewardSum(
+            in_keys=[reward.extrinsic_key, reward.intrinsic_key], out_keys=list(_EPISODE_KEYS)
+        ),
+    )
+
+
+class _TaskCheck:
+    """Checks the env a task's chain is put on.
 
     The check runs once, when the chain gets its container (``set_container``: on
     ``TransformedEnv(env, chain)``, on ``append_transform`` and when an outer
@@ -224,6 +270,14 @@ class _TaskChain(LesrCompose):
         parent = self.parent
         if parent is not None:
             _check_base_env(self.__dict__["_lesr_task"], parent)
+
+
+class _TaskChain(_TaskCheck, LesrCompose):
+    """The task's fused chain: a :class:`LesrCompose` that checks the env it is put on."""
+
+
+class _StockTaskChain(_TaskCheck, Compose):
+    """The task's stock chain: a torchrl ``Compose`` that checks the env it is put on."""
 
 
 _FIX = "build the env with lesr_torchrl.make_base_env(task)"
@@ -305,13 +359,16 @@ class _SuccessReader(BaseInfoDictReader):
         return self._spec
 
 
-def _make_base(task: Task, device: str) -> EnvBase:
+def _make_base(task: Task, device: str, fused: bool = True) -> EnvBase:
     # Module-level so that ParallelEnv can pickle it into spawned workers: the workers
     # only build the raw env; the candidate's functions stay in this process.
+    from torchrl.envs import GymWrapper
+
     from lesr_torchrl.tasks import make_gym_env
     from lesr_torchrl.transforms._internals import LeanGymWrapper
 
-    base = LeanGymWrapper(make_gym_env(task), device=device)
+    wrapper = LeanGymWrapper if fused else GymWrapper
+    base = wrapper(make_gym_env(task), device=device)
     if task.success is not None:
         base.set_info_dict_reader(_SuccessReader())
     return base
@@ -366,6 +423,7 @@ def make_env(
     parallel: bool = False,
     device: str = "cpu",
     call_limit: float | None = None,
+    fused: bool | None = None,
 ) -> TransformedEnv:
     """A TorchRL env of the task with the LESR chain.
 
@@ -391,6 +449,11 @@ def make_env(
         parallel: ``ParallelEnv`` instead of ``SerialEnv`` when ``num_envs > 1``.
         device: the torch device of the env's tensors.
         call_limit: per-call time limit of the functions (see :func:`lesr_transforms`).
+        fused: ``True``: the fused chain in a :class:`~lesr_torchrl.transforms.LesrEnv`
+            on the base env's lean step (both tested equal to the stock pieces);
+            ``False``: torchrl's stock ``GymWrapper``, ``TransformedEnv`` and
+            transforms (:func:`lesr_transforms` with ``fused=False``); ``None``: fused on
+            the torchrl / tensordict versions it was tested with, else stock.
 
     Examples:
         >>> env = make_env("Swimmer-v5", mode="baseline", seed=0)
@@ -405,15 +468,22 @@ def make_env(
     _check_mode(mode)
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    fused = resolve_fused(fused)
     chain = lesr_transforms(
-        task, code, mode=mode, intrinsic_weight=intrinsic_weight, call_limit=call_limit
+        task,
+        code,
+        mode=mode,
+        intrinsic_weight=intrinsic_weight,
+        call_limit=call_limit,
+        fused=fused,
     )
+    make = functools.partial(_make_base, task, device, fused)
     if num_envs == 1:
-        base = _make_base(task, device)
+        base = make()
     else:
         batched_cls = ParallelEnv if parallel else SerialEnv
-        base = batched_cls(num_envs, functools.partial(_make_base, task, device), device=device)
-    env = LesrEnv(base, chain)
+        base = batched_cls(num_envs, make, device=device)
+    env = (LesrEnv if fused else TransformedEnv)(base, chain)
     if seed is not None:
         env.set_seed(seed)
     return env
@@ -428,6 +498,7 @@ def make_eval_env(
     intrinsic_weight: float | None = None,
     device: str = "cpu",
     call_limit: float | None = None,
+    fused: bool | None = None,
 ) -> TransformedEnv:
     """The env an evaluation plays its episodes in: the LESR chain on an
     :class:`~lesr_torchrl.transforms.episodes.EpisodeBatch` of ``episodes`` copies of
@@ -441,6 +512,7 @@ def make_eval_env(
         intrinsic_weight: ``w``; defaults to the task's.
         device: the torch device of the env's tensors.
         call_limit: per-call time limit of the functions (see :func:`lesr_transforms`).
+        fused: as :func:`make_env`.
 
     Examples:
         >>> env = make_eval_env("Swimmer-v5", episodes=4, mode="baseline")
@@ -452,10 +524,17 @@ def make_eval_env(
 
         task = get_task(task)
     _check_mode(mode)
+    fused = resolve_fused(fused)
     chain = lesr_transforms(
-        task, code, mode=mode, intrinsic_weight=intrinsic_weight, call_limit=call_limit
+        task,
+        code,
+        mode=mode,
+        intrinsic_weight=intrinsic_weight,
+        call_limit=call_limit,
+        fused=fused,
     )
-    return LesrEnv(EpisodeBatch(functools.partial(_make_base, task, device), episodes), chain)
+    batch = EpisodeBatch(functools.partial(_make_base, task, device, fused), episodes)
+    return (LesrEnv if fused else TransformedEnv)(batch, chain)
 
 
 def _transforms(obj: Any):

@@ -131,7 +131,7 @@ class IntrinsicReward(Transform):
         return self._caller(x).astype(np.float32).reshape(shape)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        # Arithmetic in numpy: on one env's [1]-shaped rewards torch ops cost ~1-3 us each.
+        # Arithmetic in numpy: on one env's [1]-shaped rewards each torch op costs more.
         reward_t = next_tensordict.get(self.reward_key)
         device = reward_t.device
         # A copy: the env's reward tensor may be a buffer the env reuses next step.

@@ -204,8 +204,8 @@ class StateRepresentation(Transform):
         return self._joint(source_state)[..., self.source_dim :]
 
     def _joint(self, source_state: torch.Tensor) -> torch.Tensor:
-        # numpy in, numpy out: on one state each torch op costs about a microsecond, as
-        # much as the candidate's function itself.
+        # numpy in, numpy out: on one state each torch op costs as much as the
+        # candidate's function itself.
         s32 = source_state.detach().cpu().numpy()
         if s32.shape[-1] != self.source_dim:
             raise ValueError(
