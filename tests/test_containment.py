@@ -143,7 +143,7 @@ def test_function_caller_times_out_naming_the_function_and_state():
 def test_every_train_config_field_is_validated():
     from dataclasses import fields
 
-    from lesr_torchrl.train import _FIELD_RULES
+    from lesr_torchrl.train_config import _FIELD_RULES
 
     assert {f.name for f in fields(TrainConfig)} == set(_FIELD_RULES)
     for bad in (
