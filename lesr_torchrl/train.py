@@ -51,6 +51,7 @@ ProgressFn = Callable[[int, int, float, float], None]
 """``progress(step, total_steps, steps_per_s, last_score)``; ``last_score`` is nan
 before the first evaluation."""
 
+
 class _Diverged(Exception):
     def __init__(self, step: int, what: str):
         super().__init__(f"non-finite {what} at step {step}")

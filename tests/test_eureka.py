@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lesr_torchrl import eureka
+from lesr_torchrl import eureka, eureka_offline
 from lesr_torchrl.codegen.types import CodeRejected
 from lesr_torchrl.tasks import PAPER_TASK_IDS, get_task, sample_source_states
 
@@ -150,7 +150,7 @@ def test_template_override_dir(tmp_path):
 def test_offline_answers_are_valid_rewards_on_every_paper_task(task_id):
     task = get_task(task_id)
     states = sample_source_states(task, n=8, seed=1)
-    answers = {eureka.offline_reward_answer(task, sample=k) for k in range(3)}
+    answers = {eureka_offline.offline_reward_answer(task, sample=k) for k in range(3)}
     assert len(answers) >= 2  # samples differ
     for answer in answers:
         stats = eureka.component_statistics(eureka.eureka_answer_to_pair(answer), states)
@@ -161,7 +161,7 @@ def test_offline_answers_are_valid_rewards_on_every_paper_task(task_id):
 def test_offline_answer_follows_the_best_feedback():
     task = get_task("Swimmer-v5")
     feedback = [{"sample": 0, "score": 1.0}, {"sample": 2, "score": 9.0}]
-    a = eureka.offline_reward_answer(task, sample=0, iteration=1, feedback=feedback)
-    b = eureka.offline_reward_answer(task, sample=0, iteration=1, feedback=feedback)
+    a = eureka_offline.offline_reward_answer(task, sample=0, iteration=1, feedback=feedback)
+    b = eureka_offline.offline_reward_answer(task, sample=0, iteration=1, feedback=feedback)
     assert a == b  # deterministic
     assert "round 1" in a

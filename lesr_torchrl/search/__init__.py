@@ -8,6 +8,8 @@ One module a job:
   checks made before a run directory exists, :func:`read_run_config`;
 - :mod:`~lesr_torchrl.search.methods`: what LESR and the EUREKA-style baseline
   do differently (prompts, checking, training mode and weight, offline writer);
+- :mod:`~lesr_torchrl.search.feedback`: what the LLM is shown of the candidates
+  (by ``--feedback``) and the improvement metric;
 - :mod:`~lesr_torchrl.search.progress`: the live view of the trainings.
 
 The run directory's layout and its atomic writes are :mod:`lesr_torchrl.rundir`'s.
@@ -64,8 +66,10 @@ __all__ = [
 # The loop's names are loaded on first use, so that the command line's parsers
 # (which read the presets and choices) import no more than the configuration.
 _LAZY = {
-    name: "lesr_torchrl.search.loop"
-    for name in ("improvement", "resume", "run_search", "visible_feedback")
+    "improvement": "lesr_torchrl.search.feedback",
+    "visible_feedback": "lesr_torchrl.search.feedback",
+    "resume": "lesr_torchrl.search.loop",
+    "run_search": "lesr_torchrl.search.loop",
 }
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())

@@ -49,85 +49,17 @@ from lesr_torchrl.search.config import (
     training_limit_s,
     validate,
 )
+from lesr_torchrl.search.feedback import MONITOR_MODE, improvement, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
 
-__all__ = ["improvement", "resume", "run_search", "visible_feedback"]
-
-_log = logging.getLogger(__name__)
-
-# Which LipschitzMonitor mode measures the constants each --feedback shows the LLM
-# (paper: LC = per-dimension vs reward, DR = vs discounted return, SN = critic
-# spectral norm). "none" (the paper's "w/o LC") still measures them for the report.
-_MONITOR_MODE = {
-    "lipschitz": "reward",
-    "return": "return",
-    "spectral": "spectral",
-    "none": "reward",
-}
-
-
-def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[str, Any]]:
-    """The candidate records as the analysis prompt of ``mode`` shows them.
-
-    What a proposer reads through ``Request.meta["feedback"]`` is what the prompt
-    says, so a proposer that reads records (the offline one) sees an ablation the
-    way an LLM does: ``"none"`` (w/o LC) carries neither constants nor spectral
-    norms, ``"spectral"`` (SN) the critic's spectral-norm bound instead of the
-    per-dimension constants, ``"lipschitz"`` and ``"return"`` the constants their
-    monitor mode measured (against the reward, or the discounted return).
-
-    Examples:
-        >>> c = {"score": 1.0, "lipschitz": [2.0], "spectral_norm": 3.0}
-        >>> visible_feedback([c], "none")
-        [{'score': 1.0, 'lipschitz': None, 'spectral_norm': None}]
-        >>> visible_feedback([c], "spectral")[0]["lipschitz"], visible_feedback([c], "return")
-        (None, [{'score': 1.0, 'lipschitz': [2.0], 'spectral_norm': None}])
-    """
-    if mode in ("lipschitz", "return"):
-        hide: tuple[str, ...] = ("spectral_norm",)
-    elif mode == "spectral":
-        hide = ("lipschitz",)
-    else:
-        hide = ("lipschitz", "spectral_norm")
-    return [{**c, **dict.fromkeys(hide)} for c in candidates]
-
+__all__ = ["resume", "run_search"]
 
 # Seconds a worker gets past --candidate-timeout (start-up, the final evaluation)
 # before the executor kills it.
 _TIMEOUT_GRACE_S = 120.0
 
-
-def improvement(ours: float, baseline: float, metric: str) -> float:
-    """The paper's improvement of ``ours`` over ``baseline``.
-
-    MuJoCo (``metric="return"``): RPI, the relative performance improvement in
-    percent, ``(ours - baseline) / |baseline| * 100`` (the paper divides by the
-    baseline; its absolute value keeps the sign meaningful when the baseline return
-    is negative). Robotics (``metric="success"``): PI, the success-rate improvement
-    in percentage points, ``(ours - baseline) * 100``.
-
-    Args:
-        ours: mean score of the best pair.
-        baseline: mean score of the plain baseline.
-        metric: the task's metric, ``"return"`` or ``"success"``.
-
-    Examples:
-        >>> improvement(150.0, 100.0, "return")
-        50.0
-        >>> improvement(-50.0, -100.0, "return")
-        50.0
-        >>> round(improvement(0.5, 0.2, "success"), 6)
-        30.0
-    """
-    if metric == "success":
-        return (ours - baseline) * 100.0
-    if baseline == 0 or not math.isfinite(baseline):
-        return float("nan")
-    return (ours - baseline) / abs(baseline) * 100.0
-
-
-# ----------------------------------------------------------------------- the search
+_log = logging.getLogger(__name__)
 
 
 def run_search(config: SearchConfig, *, on_progress: ProgressHook | None = None) -> Path:
@@ -465,7 +397,7 @@ class _Search:
             algo=self.config.algo,
             mode=mode,
             intrinsic_weight=self.weight,
-            lipschitz_mode=_MONITOR_MODE[self.config.feedback],
+            lipschitz_mode=MONITOR_MODE[self.config.feedback],
         )
         limit = training_limit_s(steps, self.config.candidate_timeout_s)
         if limit is not None:

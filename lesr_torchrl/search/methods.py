@@ -211,7 +211,7 @@ class EurekaMethod:
         return EUREKA_INTRINSIC_WEIGHT
 
     def offline_llm(self, transcript: os.PathLike[str], options: Mapping[str, Any]) -> Any:
-        from lesr_torchrl.eureka import OfflineRewardWriter
+        from lesr_torchrl.eureka_offline import OfflineRewardWriter
 
         kwargs = {k: options[k] for k in ("seed", "max_llm_tokens") if options.get(k) is not None}
         return OfflineRewardWriter(transcript=transcript, **kwargs)
