@@ -13,8 +13,11 @@ successful episodes are counted.
 Evaluation: every ``eval_every`` env steps (and once at the end) the deterministic
 policy plays ``eval_episodes`` episodes (10; 50 for success-rate tasks) on a
 separate env reseeded ``seed + eval_seed_offset`` before each evaluation (so every
-evaluation plays the same start states, as Fujimoto's); a MuJoCo score is the mean
-extrinsic return, a robotics score the success rate. The run's ``score`` is the
+evaluation plays the same start states, as Fujimoto's); the episodes are played side
+by side, up to ``EVAL_BATCH`` at a time, with one policy call per step for all of them
+(:mod:`lesr_torchrl.transforms.episodes`: the same episodes one env would play one
+after another). A MuJoCo score is the mean extrinsic return, a robotics score the
+success rate. The run's ``score`` is the
 mean of the last ``score_last`` evaluations.
 
 Examples:
