@@ -14,7 +14,8 @@ stay available to compose alone) in a :class:`LesrEnv`.
 from __future__ import annotations
 
 from lesr_torchrl.transforms._functions import CandidateFunctionError, CandidateTimeoutError
-from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
+from lesr_torchrl.transforms._internals import LesrEnv
+from lesr_torchrl.transforms.chain import LesrCompose, LesrTransform
 from lesr_torchrl.transforms.factory import (
     MODES,
     call_limit_s,

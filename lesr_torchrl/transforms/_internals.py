@@ -20,10 +20,24 @@ from typing import Any
 import torch
 import torchrl
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Unbounded
-from torchrl.envs import GymWrapper
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase, GymWrapper, TransformedEnv
+from torchrl.envs.batched_envs import BatchedEnvBase
+from torchrl.envs.transforms import Compose, Transform
 
-__all__ = ["TESTED", "LeanGymWrapper", "internals_tested", "resolve_fused", "versions"]
+__all__ = [
+    "TESTED",
+    "LeanGymWrapper",
+    "LesrEnv",
+    "fast_deleter",
+    "fast_getter",
+    "fast_setter",
+    "has_no_inverse",
+    "internals_tested",
+    "resolve_fused",
+    "step_base",
+    "versions",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -83,6 +97,46 @@ def resolve_fused(fused: bool | None) -> bool:
 
 
 _warned: list[bool] = []
+
+
+def fast_setter(td: TensorDictBase):
+    """``td``'s fastest correct ``set`` of a string key to a tensor.
+
+    On an unlocked plain ``TensorDict`` that is a store into its entry dict, what
+    ``TensorDict.set`` ends with after validating the value: the callers write values
+    built with the tensordict's batch shape (from its own entries) and device, so the
+    validation would pass.
+    """
+    if type(td) is TensorDict and not td.is_locked:
+        return td._tensordict.__setitem__
+    return td.set
+
+
+def fast_deleter(td: TensorDictBase):
+    """``td``'s fastest correct ``del_`` of a string key (see :func:`fast_setter`)."""
+    if type(td) is TensorDict and not td.is_locked:
+        return td._tensordict.__delitem__
+    return td.del_
+
+
+def fast_getter(td: TensorDictBase):
+    """``td``'s fastest correct ``get`` of a string key (``get(key, default)``)."""
+    return td._get_str if type(td) is TensorDict else td.get
+
+
+def has_no_inverse(transform: Transform) -> bool:
+    """Whether ``transform`` writes nothing on the way in (the default ``_inv_call``
+    and no inverse keys)."""
+    return type(transform)._inv_call is Transform._inv_call and not transform.in_keys_inv
+
+
+def step_base(env: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
+    """One step of a base env as ``EnvBase.step`` runs it before its post-processing:
+    ``_step``, then the done entries completed (``done`` from ``terminated`` /
+    ``truncated`` and back)."""
+    out = env._step(tensordict)
+    env._complete_done(env.full_done_spec, out)
+    return out
 
 
 class LeanGymWrapper(GymWrapper):
@@ -201,3 +255,195 @@ def _as_tensor(value: Any, dtype: torch.dtype, shape: tuple[int, ...]) -> torch.
         value = value.copy()  # torch cannot view negative or zero strides
     tensor = torch.as_tensor(value, dtype=dtype)
     return tensor if tuple(tensor.shape) == shape else tensor.reshape(shape)
+
+
+_ENV_COMPLETE_DONE = EnvBase._complete_done.__func__
+
+
+class LesrEnv(TransformedEnv):
+    """A ``TransformedEnv`` with a leaner step: the same results, less bookkeeping.
+
+    Per step ``TransformedEnv`` looks up specs it could keep: the expected shape of
+    every reward key (three with the LESR chain) through the output spec, and the base
+    env's done keys through its spec items. Here both are read once per spec object
+    (a new spec, e.g. after ``append_transform``, is read again) and the checks run on
+    the cached shapes. A step whose input carries a partial-step mask or a preset
+    ``"next"``, an env with ``run_type_checks``, and done specs with nested entries take
+    the ``TransformedEnv`` path unchanged.
+    """
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if (
+            type(tensordict) is not TensorDict
+            or tensordict._get_str("_step", None) is not None
+            or tensordict._get_str("next", None) is not None
+        ):
+            return super()._step(tensordict)
+        modules = self._modules
+        transform, base = modules["_transform"], modules["base_env"]
+        tensordict_in = transform.inv(tensordict)
+        next_tensordict = base._step(self._base_input(base, tensordict_in))
+        self._complete_base_done(base, next_tensordict)
+        return transform._step(tensordict_in, next_tensordict)
+
+    def _base_input(self, base: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
+        """The step input the base env reads: for a batched env, only its input keys.
+
+        A batched env splits its input into one tensordict per sub-env, entry by
+        entry; the chain's own entries (source, features, joint state, sums) would
+        make that several times dearer and the sub-envs do not read them.
+        """
+        if not isinstance(base, BatchedEnvBase):
+            return tensordict
+        input_spec = base.input_spec
+        plan = self.__dict__.get("_lesr_input_plan")
+        if plan is None or plan[0] is not input_spec:
+            keys = [
+                *base.full_action_spec.keys(True, True),
+                *base.full_state_spec.keys(True, True),
+            ]
+            plan = (input_spec, keys)
+            self.__dict__["_lesr_input_plan"] = plan
+        return tensordict.select(*plan[1], strict=False)
+
+    def _complete_base_done(self, base: EnvBase, data: TensorDictBase) -> None:
+        done_spec = base.full_done_spec
+        plan = self.__dict__.get("_lesr_done_plan")
+        if plan is None or plan[0] is not done_spec:
+            plan = (done_spec, _done_plan(base, done_spec))
+            self.__dict__["_lesr_done_plan"] = plan
+        keys = plan[1]
+        if keys is None or type(data) is not TensorDict:
+            base._complete_done(done_spec, data)
+            return
+        ndim = done_spec.ndim
+        lead = tuple(data.batch_size[:-ndim] if ndim else data.batch_size)
+        for key, shape in keys:
+            value = data._get_str(key, None)
+            if value is None:
+                # A missing done entry: torchrl's completion (done <-> terminated).
+                base._complete_done(done_spec, data)
+                return
+            full = (*lead, *shape) if lead else shape
+            if value.shape != full:
+                data.set(key, value.reshape(full))
+
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """``EnvBase.rand_action``, the random phase's action: for a single action entry
+        the same draw of its spec's ``rand`` written straight into ``tensordict``
+        (``Composite.rand`` builds a ``TensorDict`` through ``from_dict`` on every call,
+        which costs more than the env step it feeds)."""
+        if tensordict is None or not self.batch_locked:
+            return super().rand_action(tensordict)
+        spec = self.input_spec["full_action_spec"]
+        plan = self.__dict__.get("_lesr_rand_plan")
+        if plan is None or plan[0] is not spec:
+            keys = list(spec.keys())
+            leaf = spec[keys[0]] if len(keys) == 1 else None
+            lean = leaf is not None and not isinstance(leaf, Composite) and isinstance(keys[0], str)
+            plan = (spec, keys[0] if lean else None, leaf if lean else None)
+            self.__dict__["_lesr_rand_plan"] = plan
+        _, key, leaf = plan
+        if key is None or tensordict.batch_size != self.batch_size:
+            return super().rand_action(tensordict)
+        fast_setter(tensordict)(key, leaf.rand(torch.Size([])))
+        return tensordict
+
+    @property
+    def device(self) -> torch.device | None:
+        # Read once per output spec (the rollout asks every step); a transform that
+        # moves the env (appended or inserted) empties the spec cache.
+        spec = self.__dict__.get("_output_spec")
+        cached = self.__dict__.get("_lesr_device")
+        if spec is not None and cached is not None and cached[0] is spec:
+            return cached[1]
+        device = TransformedEnv.device.fget(self)
+        if spec is not None:
+            self.__dict__["_lesr_device"] = (spec, device)
+        return device
+
+    def _post_step_mdp_hooks(
+        self, tensordict: TensorDictBase, tensordict_: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        modules = self._modules
+        transform, base = modules["_transform"], modules["base_env"]
+        if not _default_post_step_hooks(transform):
+            tensordict, tensordict_ = transform._post_step_mdp_hooks(tensordict, tensordict_)
+        if base is not None and base._post_step_mdp_hooks is not None:
+            tensordict, tensordict_ = base._post_step_mdp_hooks(tensordict, tensordict_)
+        return tensordict, tensordict_
+
+    def _spec_plan(self) -> tuple[Composite, torch.Size, list]:
+        """``(output spec, batch size, [(reward key, shape)])``, read once per spec."""
+        output_spec = self.output_spec
+        plan = self.__dict__.get("_lesr_reward_plan")
+        if plan is None or plan[0] is not output_spec:
+            reward_spec = output_spec["full_reward_spec"]
+            shapes = []
+            for key in self.reward_keys:
+                shape = tuple(reward_spec[key].shape)
+                # EnvBase does not check a reward of variable (or empty) shape.
+                shapes.append((key, shape, all(s > 0 for s in shape)))
+            plan = (output_spec, self.batch_size, shapes)
+            self.__dict__["_lesr_reward_plan"] = plan
+        return plan
+
+    def _assert_tensordict_shape(self, tensordict: TensorDictBase) -> None:
+        batch_size = self._spec_plan()[1]
+        if (
+            self._modules["base_env"].batch_locked or batch_size != ()
+        ) and tensordict.batch_size != batch_size:
+            raise RuntimeError(
+                f"Expected a tensordict with shape==env.batch_size, "
+                f"got {tensordict.batch_size} and {batch_size}"
+            )
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        if self._modules["base_env"].run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        _, batch_size, shapes = self._spec_plan()
+        dims = len(batch_size)
+        batch = next_tensordict_out.batch_size
+        lead = tuple(batch[:-dims] if dims else batch)
+        lead_checked = all(s > 0 for s in lead)
+        plain = type(next_tensordict_out) is TensorDict
+        for key, shape, checked in shapes:
+            if not (checked and lead_checked):
+                continue
+            expected = (*lead, *shape) if lead else shape
+            if plain and isinstance(key, str):
+                reward = next_tensordict_out._get_str(key, None)
+                if reward is None:
+                    reward = next_tensordict_out.get(key)  # the KeyError naming the key
+            else:
+                reward = next_tensordict_out.get(key)
+            if reward.shape != expected:
+                next_tensordict_out.set(key, reward.view(expected))
+        # TransformedEnv._complete_done is a no-op: the base env's is done in _step.
+        return next_tensordict_out
+
+
+_DEFAULT_POST_STEP_HOOKS = Transform._post_step_mdp_hooks
+
+
+def _default_post_step_hooks(transform: Transform) -> bool:
+    """Whether ``transform`` (and, for a ``Compose``, each of its transforms) keeps
+    the no-op post-step-mdp hook, so that calling it can be skipped."""
+    if isinstance(transform, Compose):
+        return all(
+            type(t)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
+            for t in transform._modules["transforms"]
+        )
+    return type(transform)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
+
+
+def _done_plan(base: EnvBase, done_spec: Composite) -> list[tuple[str, tuple[int, ...]]] | None:
+    """``(key, shape)`` of each done entry when the fast completion applies, else None."""
+    if type(base)._complete_done.__func__ is not _ENV_COMPLETE_DONE:
+        return None
+    plan = []
+    for key, spec in done_spec.items():
+        if not isinstance(key, str) or isinstance(spec, Composite):
+            return None
+        plan.append((key, tuple(spec.shape)))
+    return plan

@@ -16,16 +16,20 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import EnvBase, TransformedEnv
-from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
 
+from lesr_torchrl.transforms._internals import (
+    fast_deleter,
+    fast_getter,
+    fast_setter,
+    has_no_inverse,
+)
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
 
-__all__ = ["LesrCompose", "LesrEnv", "LesrTransform"]
+__all__ = ["LesrCompose", "LesrTransform"]
 
 
 def _numpy(value: torch.Tensor) -> np.ndarray:
@@ -34,26 +38,6 @@ def _numpy(value: torch.Tensor) -> np.ndarray:
         return value.numpy()
     except (TypeError, RuntimeError):
         return value.detach().cpu().numpy()
-
-
-def _setter(td: TensorDictBase):
-    """``td``'s fastest correct ``set`` of a string key to a tensor.
-
-    On an unlocked plain ``TensorDict`` that is a store into its entry dict, what
-    ``TensorDict.set`` ends with after validating the value: the values written here
-    are built with the tensordict's batch shape (from its own entries) and device, so
-    the validation would pass.
-    """
-    if type(td) is TensorDict and not td.is_locked:
-        return td._tensordict.__setitem__
-    return td.set
-
-
-def _deleter(td: TensorDictBase):
-    """``td``'s fastest correct ``del_`` of a string key (see :func:`_setter`)."""
-    if type(td) is TensorDict and not td.is_locked:
-        return td._tensordict.__delitem__
-    return td.del_
 
 
 class LesrTransform(Transform):
@@ -114,13 +98,13 @@ class LesrTransform(Transform):
         self._source_key = source.out_keys[0]
         self._d = representation.source_dim
         self._n = representation.n_features
-        self._rs = representation._caller
+        self._revise_state = representation._caller
         self._features_key = representation.features_key
         self._joint_key = representation.joint_key
-        self._ir = reward._caller
+        self._intrinsic_reward = reward._caller
         self._in_key = reward._in_key
-        self._w = reward.intrinsic_weight
-        self._ew = reward.extrinsic_weight
+        self._intrinsic_weight = reward.intrinsic_weight
+        self._extrinsic_weight = reward.extrinsic_weight
         self._reward_key = reward.reward_key
         self._reward_keys = (reward.extrinsic_key, reward.intrinsic_key, reward.reward_key)
         self._episode_keys = reward.episode_keys
@@ -129,7 +113,7 @@ class LesrTransform(Transform):
     def _source_np(self, td: TensorDictBase) -> tuple[np.ndarray, torch.device]:
         """The float32 source state (a fresh array) and the observation's device;
         removes the consumed keys."""
-        get = td._get_str if type(td) is TensorDict else td.get
+        get = fast_getter(td)
         if not self._parts:
             value = get(self._obs_keys[0], None)
             if value is None:
@@ -144,7 +128,7 @@ class LesrTransform(Transform):
             # Concatenating before the cast gives the same float32 values.
             src = np.concatenate(values, axis=-1).astype(np.float32)
         if self._del_keys:
-            delete = _deleter(td)
+            delete = fast_deleter(td)
             for key in self._obs_keys:
                 delete(key)
         return src, value.device
@@ -152,7 +136,7 @@ class LesrTransform(Transform):
     def _observe(self, td: TensorDictBase, set_) -> None:
         src, device = self._source_np(td)
         d = self._d
-        if self._rs is not None and src.shape[-1] != d:
+        if self._revise_state is not None and src.shape[-1] != d:
             raise ValueError(
                 f"StateRepresentation: the source state has {src.shape[-1]} dims but the "
                 f"functions were validated for {d}; check the task."
@@ -160,12 +144,12 @@ class LesrTransform(Transform):
         on_cpu = device.type == "cpu"
         source = torch.from_numpy(src)
         set_(self._source_key, source if on_cpu else source.to(device))
-        if self._rs is None:
+        if self._revise_state is None:
             if self._joint_key:
                 joint = torch.from_numpy(src.copy())
                 set_(self._joint_key, joint if on_cpu else joint.to(device))
             return
-        out = self._rs(src.astype(np.float64))
+        out = self._revise_state(src.astype(np.float64))
         buf = np.empty((*src.shape[:-1], d + self._n), dtype=np.float32)
         buf[..., :d] = src
         buf[..., d:] = out[..., d:]
@@ -178,14 +162,14 @@ class LesrTransform(Transform):
 
     def _rewards(self, tensordict: TensorDictBase, next_td: TensorDictBase, set_) -> None:
         reward_t = next_td.get(self._reward_key)
-        get = tensordict._get_str if type(tensordict) is TensorDict else tensordict.get
+        get = fast_getter(tensordict)
         reward = _numpy(reward_t)
         shape = reward.shape
         out = np.empty((3 + len(self._episode_keys), *shape), dtype=np.float32)
         # A copy: the training reward replaces the env's under its key.
         out[0] = reward
         ext, r_i = out[0], out[1]
-        if self._ir is None:
+        if self._intrinsic_reward is None:
             r_i[...] = 0.0
         else:
             joint = get(self._in_key, None)
@@ -195,11 +179,11 @@ class LesrTransform(Transform):
                     f"state the action was taken in); step with the tensordict returned by "
                     f"reset() or by the previous step."
                 )
-            r_i[...] = self._ir(_numpy(joint).astype(np.float64)).reshape(shape)
-        if self._ew == 1.0:
-            out[2] = ext + self._w * r_i
+            r_i[...] = self._intrinsic_reward(_numpy(joint).astype(np.float64)).reshape(shape)
+        if self._extrinsic_weight == 1.0:
+            out[2] = ext + self._intrinsic_weight * r_i
         else:
-            out[2] = self._ew * ext + self._w * r_i
+            out[2] = self._extrinsic_weight * ext + self._intrinsic_weight * r_i
         for k, (key, value) in enumerate(zip(self._episode_keys, (ext, r_i), strict=False)):
             previous = get(key, None)
             if previous is None:
@@ -218,11 +202,11 @@ class LesrTransform(Transform):
 
     # -- Transform API ---------------------------------------------------------------
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self._observe(next_tensordict, _setter(next_tensordict))
+        self._observe(next_tensordict, fast_setter(next_tensordict))
         return next_tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        set_ = _setter(next_tensordict)
+        set_ = fast_setter(next_tensordict)
         self._observe(next_tensordict, set_)
         self._rewards(tensordict, next_tensordict, set_)
         return next_tensordict
@@ -236,7 +220,7 @@ class LesrTransform(Transform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        self._observe(tensordict_reset, _setter(tensordict_reset))
+        self._observe(tensordict_reset, fast_setter(tensordict_reset))
         return self.reward._reset(tensordict, tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
@@ -263,7 +247,7 @@ class LesrTransform(Transform):
         state_spec = input_spec.get("full_state_spec", None)
         if state_spec is None:
             state_spec = Composite(shape=input_spec.shape, device=input_spec.device)
-        if self._ir is not None:
+        if self._intrinsic_reward is not None:
             observed = self.transform_observation_spec(self.parent.full_observation_spec.clone())
             state_spec[self._in_key] = observed[self._in_key].clone()
         if self._episode_keys:
@@ -290,9 +274,7 @@ class LesrCompose(Compose):
     _no_inverse: bool | None = None
 
     def _check_no_inverse(self) -> bool:
-        no_inverse = all(
-            type(t)._inv_call is Transform._inv_call and not t.in_keys_inv for t in self.transforms
-        )
+        no_inverse = all(has_no_inverse(t) for t in self.transforms)
         self.__dict__["_no_inverse"] = no_inverse
         return no_inverse
 
@@ -324,195 +306,3 @@ class LesrCompose(Compose):
         for t in self._modules["transforms"]:
             next_tensordict = t._step(tensordict, next_tensordict)
         return next_tensordict
-
-
-_ENV_COMPLETE_DONE = EnvBase._complete_done.__func__
-
-
-class LesrEnv(TransformedEnv):
-    """A ``TransformedEnv`` with a leaner step: the same results, less bookkeeping.
-
-    Per step ``TransformedEnv`` looks up specs it could keep: the expected shape of
-    every reward key (three with the LESR chain) through the output spec, and the base
-    env's done keys through its spec items. Here both are read once per spec object
-    (a new spec, e.g. after ``append_transform``, is read again) and the checks run on
-    the cached shapes. A step whose input carries a partial-step mask or a preset
-    ``"next"``, an env with ``run_type_checks``, and done specs with nested entries take
-    the ``TransformedEnv`` path unchanged.
-    """
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if (
-            type(tensordict) is not TensorDict
-            or tensordict._get_str("_step", None) is not None
-            or tensordict._get_str("next", None) is not None
-        ):
-            return super()._step(tensordict)
-        modules = self._modules
-        transform, base = modules["_transform"], modules["base_env"]
-        tensordict_in = transform.inv(tensordict)
-        next_tensordict = base._step(self._base_input(base, tensordict_in))
-        self._complete_base_done(base, next_tensordict)
-        return transform._step(tensordict_in, next_tensordict)
-
-    def _base_input(self, base: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
-        """The step input the base env reads: for a batched env, only its input keys.
-
-        A batched env splits its input into one tensordict per sub-env, entry by
-        entry; the chain's own entries (source, features, joint state, sums) would
-        make that several times dearer and the sub-envs do not read them.
-        """
-        if not isinstance(base, BatchedEnvBase):
-            return tensordict
-        input_spec = base.input_spec
-        plan = self.__dict__.get("_lesr_input_plan")
-        if plan is None or plan[0] is not input_spec:
-            keys = [
-                *base.full_action_spec.keys(True, True),
-                *base.full_state_spec.keys(True, True),
-            ]
-            plan = (input_spec, keys)
-            self.__dict__["_lesr_input_plan"] = plan
-        return tensordict.select(*plan[1], strict=False)
-
-    def _complete_base_done(self, base: EnvBase, data: TensorDictBase) -> None:
-        done_spec = base.full_done_spec
-        plan = self.__dict__.get("_lesr_done_plan")
-        if plan is None or plan[0] is not done_spec:
-            plan = (done_spec, _done_plan(base, done_spec))
-            self.__dict__["_lesr_done_plan"] = plan
-        keys = plan[1]
-        if keys is None or type(data) is not TensorDict:
-            base._complete_done(done_spec, data)
-            return
-        ndim = done_spec.ndim
-        lead = tuple(data.batch_size[:-ndim] if ndim else data.batch_size)
-        for key, shape in keys:
-            value = data._get_str(key, None)
-            if value is None:
-                # A missing done entry: torchrl's completion (done <-> terminated).
-                base._complete_done(done_spec, data)
-                return
-            full = (*lead, *shape) if lead else shape
-            if value.shape != full:
-                data.set(key, value.reshape(full))
-
-    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
-        """``EnvBase.rand_action``, the random phase's action: for a single action entry
-        the same draw of its spec's ``rand`` written straight into ``tensordict``
-        (``Composite.rand`` builds a ``TensorDict`` through ``from_dict`` on every call,
-        which costs more than the env step it feeds)."""
-        if tensordict is None or not self.batch_locked:
-            return super().rand_action(tensordict)
-        spec = self.input_spec["full_action_spec"]
-        plan = self.__dict__.get("_lesr_rand_plan")
-        if plan is None or plan[0] is not spec:
-            keys = list(spec.keys())
-            leaf = spec[keys[0]] if len(keys) == 1 else None
-            lean = leaf is not None and not isinstance(leaf, Composite) and isinstance(keys[0], str)
-            plan = (spec, keys[0] if lean else None, leaf if lean else None)
-            self.__dict__["_lesr_rand_plan"] = plan
-        _, key, leaf = plan
-        if key is None or tensordict.batch_size != self.batch_size:
-            return super().rand_action(tensordict)
-        _setter(tensordict)(key, leaf.rand(torch.Size([])))
-        return tensordict
-
-    @property
-    def device(self) -> torch.device | None:
-        # Read once per output spec (the rollout asks every step); a transform that
-        # moves the env (appended or inserted) empties the spec cache.
-        spec = self.__dict__.get("_output_spec")
-        cached = self.__dict__.get("_lesr_device")
-        if spec is not None and cached is not None and cached[0] is spec:
-            return cached[1]
-        device = TransformedEnv.device.fget(self)
-        if spec is not None:
-            self.__dict__["_lesr_device"] = (spec, device)
-        return device
-
-    def _post_step_mdp_hooks(
-        self, tensordict: TensorDictBase, tensordict_: TensorDictBase
-    ) -> tuple[TensorDictBase, TensorDictBase]:
-        modules = self._modules
-        transform, base = modules["_transform"], modules["base_env"]
-        if not _default_post_step_hooks(transform):
-            tensordict, tensordict_ = transform._post_step_mdp_hooks(tensordict, tensordict_)
-        if base is not None and base._post_step_mdp_hooks is not None:
-            tensordict, tensordict_ = base._post_step_mdp_hooks(tensordict, tensordict_)
-        return tensordict, tensordict_
-
-    def _spec_plan(self) -> tuple[Composite, torch.Size, list]:
-        """``(output spec, batch size, [(reward key, shape)])``, read once per spec."""
-        output_spec = self.output_spec
-        plan = self.__dict__.get("_lesr_reward_plan")
-        if plan is None or plan[0] is not output_spec:
-            reward_spec = output_spec["full_reward_spec"]
-            shapes = []
-            for key in self.reward_keys:
-                shape = tuple(reward_spec[key].shape)
-                # EnvBase does not check a reward of variable (or empty) shape.
-                shapes.append((key, shape, all(s > 0 for s in shape)))
-            plan = (output_spec, self.batch_size, shapes)
-            self.__dict__["_lesr_reward_plan"] = plan
-        return plan
-
-    def _assert_tensordict_shape(self, tensordict: TensorDictBase) -> None:
-        batch_size = self._spec_plan()[1]
-        if (
-            self._modules["base_env"].batch_locked or batch_size != ()
-        ) and tensordict.batch_size != batch_size:
-            raise RuntimeError(
-                f"Expected a tensordict with shape==env.batch_size, "
-                f"got {tensordict.batch_size} and {batch_size}"
-            )
-
-    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
-        if self._modules["base_env"].run_type_checks:
-            return super()._step_proc_data(next_tensordict_out)
-        _, batch_size, shapes = self._spec_plan()
-        dims = len(batch_size)
-        batch = next_tensordict_out.batch_size
-        lead = tuple(batch[:-dims] if dims else batch)
-        lead_checked = all(s > 0 for s in lead)
-        plain = type(next_tensordict_out) is TensorDict
-        for key, shape, checked in shapes:
-            if not (checked and lead_checked):
-                continue
-            expected = (*lead, *shape) if lead else shape
-            if plain and isinstance(key, str):
-                reward = next_tensordict_out._get_str(key, None)
-                if reward is None:
-                    reward = next_tensordict_out.get(key)  # the KeyError naming the key
-            else:
-                reward = next_tensordict_out.get(key)
-            if reward.shape != expected:
-                next_tensordict_out.set(key, reward.view(expected))
-        # TransformedEnv._complete_done is a no-op: the base env's is done in _step.
-        return next_tensordict_out
-
-
-_DEFAULT_POST_STEP_HOOKS = Transform._post_step_mdp_hooks
-
-
-def _default_post_step_hooks(transform: Transform) -> bool:
-    """Whether ``transform`` (and, for a ``LesrCompose``, each of its transforms) keeps
-    the no-op post-step-mdp hook, so that calling it can be skipped."""
-    if isinstance(transform, LesrCompose):
-        return all(
-            type(t)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
-            for t in transform._modules["transforms"]
-        )
-    return type(transform)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
-
-
-def _done_plan(base: EnvBase, done_spec: Composite) -> list[tuple[str, tuple[int, ...]]] | None:
-    """``(key, shape)`` of each done entry when the fast completion applies, else None."""
-    if type(base)._complete_done.__func__ is not _ENV_COMPLETE_DONE:
-        return None
-    plan = []
-    for key, spec in done_spec.items():
-        if not isinstance(key, str) or isinstance(spec, Composite):
-            return None
-        plan.append((key, tuple(spec.shape)))
-    return plan

@@ -27,6 +27,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 
+from lesr_torchrl.transforms._internals import step_base
+
 __all__ = ["EpisodeBatch", "play_episodes", "play_episodes_sequential"]
 
 # An episode's step cap (every registered task has a time limit far below).
@@ -111,9 +113,7 @@ class EpisodeBatch(EnvBase):
                 sub_in = TensorDict(
                     {key: a[i] for key, a in zip(self._action_keys, actions, strict=True)}, []
                 )
-                out = env._step(sub_in)
-                env._complete_done(env.full_done_spec, out)
-                values = dict(out.items())
+                values = dict(step_base(env, sub_in).items())
             self._last[i] = values
             if bool(values["done"].any()):
                 self._running[i] = False

@@ -32,8 +32,8 @@ from torchrl.envs.transforms import Compose, Transform
 
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
-from lesr_torchrl.transforms._internals import resolve_fused
-from lesr_torchrl.transforms.chain import LesrCompose, LesrEnv, LesrTransform
+from lesr_torchrl.transforms._internals import LesrEnv, resolve_fused
+from lesr_torchrl.transforms.chain import LesrCompose, LesrTransform
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
 from lesr_torchrl.transforms.state import SourceState, StateRepresentation
@@ -565,7 +565,7 @@ def function_callers(env: EnvBase | Transform) -> list[Any]:
     found: list[Any] = []
     for t in _transforms(env):
         if isinstance(t, LesrTransform):
-            found.extend(c for c in (t._rs, t._ir) if c is not None)
+            found.extend(c for c in (t._revise_state, t._intrinsic_reward) if c is not None)
         elif isinstance(t, StateRepresentation | IntrinsicReward) and t._caller is not None:
             found.append(t._caller)
     return found
