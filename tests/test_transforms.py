@@ -566,6 +566,36 @@ def test_fused_env_equals_the_stock_composition(task_id, mode):
     assert bool(a["next", "done"].any())
 
 
+@pytest.mark.parametrize("task_id", [t.id for t in list_tasks()])
+def test_lean_gym_step_equals_the_stock_gym_wrapper(task_id):
+    """LeanGymWrapper's step writes what torchrl's GymWrapper._step writes (keys, dtypes,
+    shapes, values, device) on every task, across episode ends."""
+    from torchrl.envs import GymWrapper
+
+    from lesr_torchrl.transforms import make_base_env
+    from lesr_torchrl.transforms.factory import _SuccessReader
+
+    task = short(get_task(task_id), 7)
+    lean = make_base_env(task)
+    assert lean.lean()
+    stock = GymWrapper(make_gym_env(task), device="cpu")
+    if task.success is not None:
+        stock.set_info_dict_reader(_SuccessReader())
+    lean.set_seed(3)
+    stock.set_seed(3)
+    actions = actions_for(task, 20)
+    a = lean.rollout(20, Replay(actions), break_when_any_done=False)
+    b = stock.rollout(20, Replay(actions), break_when_any_done=False)
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    for key in b.keys(True, True):
+        assert a[key].dtype == b[key].dtype
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    td = lean.reset().set("action", actions[0])
+    out = lean._step(td)
+    assert out.device == stock._step(stock.reset().set("action", actions[0])).device
+    assert bool(a["next", "done"].any())
+
+
 def test_fused_on_an_untested_torchrl_is_a_clear_choice(monkeypatch, caplog):
     from lesr_torchrl.transforms import _internals
 

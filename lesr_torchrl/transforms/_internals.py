@@ -8,8 +8,12 @@ registered task is (gymnasium >= 1, one continuous action, no frame skip, tensor
 observations) with the values built directly, and is tested equal to the stock
 ``GymWrapper._step`` on every task; any other case runs the stock step.
 
-The private names used here are those of the tested versions (:data:`TESTED`); on any
-other version :func:`internals_tested` is false and the callers take the stock paths.
+The rest is what the fused chain reads: unvalidated ``TensorDict`` accessors
+(:func:`fast_setter`, :func:`fast_getter`, :func:`fast_deleter`), the inverse check
+of ``LesrCompose``, :class:`LesrEnv` (a ``TransformedEnv`` whose step keeps its spec
+lookups between steps) and :func:`step_base`. The private names used here are those
+of the tested versions (:data:`TESTED`); on any other version :func:`internals_tested`
+is false and :func:`resolve_fused` picks torchrl's stock pieces.
 """
 
 from __future__ import annotations
