@@ -90,19 +90,25 @@ def measure(k: int, steps: int, random_steps: int, rounds: int, cores: int) -> d
         rounds: interleaved rounds.
         cores: workers (and Ray CPUs) of the concurrent configurations.
     """
-    import ray
+    import importlib.util
 
     from lesr_torchrl.executors import LocalExecutor, RayExecutor
 
     jobs = _jobs(k, steps, random_steps)
-    start = time.perf_counter()
-    ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
-    ray_init_s = time.perf_counter() - start
     configs = {
         "local x1": LocalExecutor(1, torch_threads=1),
         f"local x{cores}": LocalExecutor(cores, torch_threads=1),
-        f"ray x{cores}": RayExecutor(num_cpus=1, torch_threads=1),
     }
+    ray_init_s = None
+    if importlib.util.find_spec("ray") is None:
+        print("ray is not installed (pip install 'lesr-torchrl[ray]'): local only", flush=True)
+    else:
+        import ray
+
+        start = time.perf_counter()
+        ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
+        ray_init_s = time.perf_counter() - start
+        configs[f"ray x{cores}"] = RayExecutor(num_cpus=1, torch_threads=1)
     times: dict[str, list[float]] = {name: [] for name in configs}
     try:
         for r in range(rounds):
@@ -110,7 +116,8 @@ def measure(k: int, steps: int, random_steps: int, rounds: int, cores: int) -> d
                 times[name].append(_run(executor, jobs))
                 print(f"round {r + 1}/{rounds}  {name}: {times[name][-1]:.1f} s", flush=True)
     finally:
-        ray.shutdown()
+        if ray_init_s is not None:
+            ray.shutdown()
     return {"times_s": times, "ray_init_s": ray_init_s}
 
 
@@ -121,14 +128,26 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--rounds", type=int, default=None, help="interleaved rounds")
     p.add_argument("--cores", type=int, default=None, help="C (default: the machine's)")
     args = p.parse_args(argv)
-    k = args.candidates or (4 if args.quick else 6)
-    steps = args.steps or (2500 if args.quick else 10_000)
-    rounds = args.rounds or (2 if args.quick else 3)
-    cores = args.cores or os.cpu_count() or 1
+
+    def given(value, default):
+        return default if value is None else value
+
+    k = given(args.candidates, 4 if args.quick else 6)
+    steps = given(args.steps, 2500 if args.quick else 10_000)
+    rounds = given(args.rounds, 2 if args.quick else 3)
+    cores = given(args.cores, os.cpu_count() or 1)
+    for flag, value, low in (
+        ("--candidates", k, 1),
+        ("--steps", steps, 10),
+        ("--rounds", rounds, 1),
+        ("--cores", cores, 1),
+    ):
+        if value < low:
+            p.error(f"{flag} must be >= {low}, got {value}")
     random_steps = steps // 5
     out = measure(k, steps, random_steps, rounds, cores)
     med = {name: median(v) for name, v in out["times_s"].items()}
-    one, many, ray_t = med["local x1"], med[f"local x{cores}"], med[f"ray x{cores}"]
+    one, many, ray_t = med["local x1"], med[f"local x{cores}"], med.get(f"ray x{cores}")
     speedup = one / many
     results = {
         "machine": f"{os.cpu_count()} cores",
@@ -142,13 +161,14 @@ def main(argv: list[str] | None = None) -> dict:
         "median_s": med,
         "speedup": speedup,
         "speedup_per_core": speedup / cores,
-        "ray_vs_local": many / ray_t,
+        "ray_vs_local": many / ray_t if ray_t else None,
     }
     rows = [[name, fmt(t), fmt(one / t)] for name, t in med.items()]
     print()
     print(markdown_table(["executor", "wall s (median)", "speed-up vs 1 worker"], rows))
-    print(f"\nray.init: {out['ray_init_s']:.1f} s (not counted)")
-    print(f"ray_vs_local (local x{cores} time / ray x{cores} time): {results['ray_vs_local']:.3f}")
+    if ray_t:
+        print(f"\nray.init: {out['ray_init_s']:.1f} s (not counted)")
+        print(f"ray_vs_local (local x{cores} / ray x{cores} time): {results['ray_vs_local']:.3f}")
     write_json(args.json, results)
     print(
         f"speedup_per_core ({k} candidates of {steps} steps, {cores} workers on "

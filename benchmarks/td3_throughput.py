@@ -455,9 +455,32 @@ def main(argv=None) -> int:
     p.add_argument(
         "--whole-eval-episodes", type=int, default=10, help="whole run: episodes per eval"
     )
+    p.add_argument(
+        "--whole-rounds", type=int, default=None, help="whole run: rounds (quick: 2, full: 3)"
+    )
     args = p.parse_args(argv)
-    rounds = args.rounds or (3 if args.quick else 5)
-    learn = args.learn_steps or (1000 if args.quick else 5000)
+
+    def given(value, default):
+        return default if value is None else value
+
+    rounds = given(args.rounds, 3 if args.quick else 5)
+    learn = given(args.learn_steps, 1000 if args.quick else 5000)
+    protocol = {
+        "steps": given(args.whole_steps, 5000 if args.quick else 50_000),
+        "random_steps": given(args.whole_random, 1000 if args.quick else 25_000),
+        "eval_every": given(args.whole_eval_every, 5000),
+        "eval_episodes": args.whole_eval_episodes,
+    }
+    whole_rounds = given(args.whole_rounds, 2 if args.quick else 3)
+    checks = [("--rounds", rounds, 1), ("--learn-steps", learn, 1), ("--random-steps", args.random_steps, 0),
+              ("--whole-steps", protocol["steps"], 1), ("--whole-random", protocol["random_steps"], 0),
+              ("--whole-eval-every", protocol["eval_every"], 1), ("--whole-eval-episodes", protocol["eval_episodes"], 1),
+              ("--whole-rounds", whole_rounds, 1)]  # fmt: skip
+    for flag, value, low in checks:
+        if value < low:
+            p.error(f"{flag} must be >= {low}, got {value}")
+    if protocol["random_steps"] >= protocol["steps"]:
+        p.error("--whole-random must be below --whole-steps (the run needs a learning phase)")
     torch.set_num_threads(1)
     contenders = {
         "plain PyTorch + gymnasium (reference style)": lambda s: plain_td3(
@@ -500,14 +523,8 @@ def main(argv=None) -> int:
             flush=True,
         )
     whole = None
-    protocol = {
-        "steps": args.whole_steps or (5000 if args.quick else 50_000),
-        "random_steps": args.whole_random or (1000 if args.quick else 25_000),
-        "eval_every": args.whole_eval_every or (5000 if args.quick else 5000),
-        "eval_episodes": args.whole_eval_episodes,
-    }
     if not args.no_whole:
-        whole = whole_run_times(max(2, rounds - 1) if args.quick else 3, **protocol)
+        whole = whole_run_times(whole_rounds, **protocol)
     med = {k: median(v) for k, v in rates.items()}
     names = list(contenders)
     plain = med[names[0]]

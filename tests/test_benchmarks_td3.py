@@ -49,14 +49,25 @@ def test_plain_loop_learns_and_evaluates():
 def test_throughput_script_writes_its_figures(tmp_path: Path, capsys):
     path = tmp_path / "t.json"
     args = ["--rounds", "1", "--learn-steps", "40", "--random-steps", "40", "--no-stock"]
-    assert td3_throughput.main([*args, "--json", str(path)]) == 0
+    whole = ["--whole-steps", "300", "--whole-random", "100", "--whole-eval-every", "150",
+             "--whole-eval-episodes", "2", "--whole-rounds", "1"]  # fmt: skip
+    assert td3_throughput.main([*args, *whole, "--json", str(path)]) == 0
     data = json.loads(path.read_text())
     assert data["throughput_ratio"] > 0 and data["rounds"] == 1
+    assert data["whole_run_protocol"] == {
+        "steps": 300, "random_steps": 100, "eval_every": 150, "eval_episodes": 2
+    }  # fmt: skip
+    assert len(data["whole_run_s"]["plain"]) == len(data["whole_run_s"]["ours"]) == 1
+    ratio = data["whole_run_median_s"]["plain"] / data["whole_run_median_s"]["ours"]
+    assert data["whole_run_ratio"] == pytest.approx(ratio)
     assert set(data["update_only_per_s"]) == {"plain", "fast", "stock"}
     assert set(data["collect_only_ms_per_step"]) == {"plain", "ours"}
     assert all(v > 0 for v in data["collect_only_ms_per_step"].values())
-    last = capsys.readouterr().out.strip().splitlines()[-1]
-    assert last.startswith("throughput_ratio") and f"{data['throughput_ratio']:.3f}" in last
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert (
+        lines[-2].startswith("throughput_ratio") and f"{data['throughput_ratio']:.3f}" in lines[-2]
+    )
+    assert lines[-1].startswith("whole_run_ratio") and f"{data['whole_run_ratio']:.3f}" in lines[-1]
 
 
 def _curve(values):
