@@ -45,7 +45,10 @@ def _pair(args, task) -> tuple[str, str]:
     if args.code is not None:
         return args.code.read_text(), str(args.code)
     if args.run is not None:
-        return (args.run / "best" / "code.py").read_text(), str(args.run / "best" / "code.py")
+        from lesr_torchrl import rundir
+
+        path = rundir.best_dir(args.run) / rundir.CODE
+        return path.read_text(), str(path)
     from lesr_torchrl.codegen import extract_code
     from lesr_torchrl.llm import Request, make_llm
 

@@ -18,7 +18,6 @@ Writes ``transfer.md`` (PI for robotics, RPI for MuJoCo), ``transfer.json`` and
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -36,10 +35,12 @@ _EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "swimmer_pair.p
 def _pairs(args) -> list[tuple[str, str, str]]:
     """(task, code, where it came from) per row."""
     if args.run:
+        from lesr_torchrl import rundir
+
         out = []
         for run in args.run:
-            config = json.loads((run / "config.json").read_text())
-            code = (run / "best" / "code.py").read_text()
+            config = rundir.read_json(run / rundir.CONFIG)
+            code = (rundir.best_dir(run) / rundir.CODE).read_text()
             out.append((config["task"], code, str(run)))
         return out
     if args.code is None:
