@@ -119,7 +119,9 @@ class TrainConfig:
     algo: Literal["td3", "sac", "ppo"] = "td3"
     steps: int = 1_000_000
     seed: int = 0
-    mode: str = "lesr"
+    mode: Literal[
+        "lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"
+    ] = "lesr"
     intrinsic_weight: float | None = None
     random_steps: int | None = None
     batch_size: int | None = None
@@ -151,7 +153,7 @@ class TrainConfig:
     memory_limit_mb: float | None = None
     max_bad_fraction: float = 0.01
     num_threads: int = 1
-    lipschitz_mode: str = "reward"
+    lipschitz_mode: Literal["reward", "return", "spectral"] = "reward"
     log_dir: str | None = None
     logger: Literal["csv", "tensorboard", "wandb", "none"] = "csv"
     log_every: int = 1_000

@@ -28,10 +28,6 @@ examples:
 # TrainConfig fields without a flag: --seeds, --out and --worker-memory-mb set them.
 _EXCLUDED = ("seed", "log_dir", "memory_limit_mb")
 # Allowed values of the fields annotated ``str``.
-_CHOICES = {
-    "mode": ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"),
-    "lipschitz_mode": ("reward", "return", "spectral"),
-}
 # Each seed trains in a child process watched from here (see lesr_torchrl.executors).
 _HEARTBEAT_S = 300.0
 _MEMORY_MB = 8192.0
@@ -97,7 +93,6 @@ def register(subparsers) -> argparse.ArgumentParser:
         parser.add_argument_group("training hyperparameters (TrainConfig)"),
         TrainConfig,
         exclude=_EXCLUDED,
-        choices=_CHOICES,
     )
     parser.set_defaults(func=run)
     return parser
