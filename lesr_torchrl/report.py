@@ -253,6 +253,34 @@ def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> st
     return "\n".join(rows)
 
 
+def _steps_each(final: dict[str, Any]) -> str:
+    n_final, baseline = final.get("n_final"), final.get("baseline_steps")
+    if baseline is None or baseline == n_final:
+        return f"{n_final} training steps each"
+    return f"{n_final} training steps each, the baseline {baseline} (equal compute)"
+
+
+def _cost_line(final: dict[str, Any], name: str) -> str:
+    """What the figures cost in env steps (runs made before this was recorded: none)."""
+    search = final.get("search_steps")
+    if search is None:
+        return ""
+    n_final = int(final.get("n_final") or 0)
+    baseline = int(final.get("baseline_steps") or n_final)
+    total = search + n_final
+    if final.get("final_budget") == "equal":
+        budget = f"the TD3 baseline trained {baseline} steps per seed: equal compute"
+    else:
+        budget = (
+            f"the TD3 baseline trained {baseline} steps per seed, the final run's own steps "
+            "(`--final-budget equal` trains it for the search and the final run together)"
+        )
+    return (
+        f"Env steps spent: the search {search} (every candidate, as trained) + the final "
+        f"run {n_final} per seed = {total} for {name}'s result; {budget}."
+    )
+
+
 def _markdown(info: dict[str, Any], plots: list[str]) -> str:
     cfg = info["config"]
     method = cfg.get("method", "lesr")
@@ -341,7 +369,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             final_table(final, method_name=name),
             "",
             f"Mean ± std (population std) over seeds {final.get('seeds')}, "
-            f"{final.get('n_final')} training steps each; score: "
+            f"{_steps_each(final)}; score: "
             + (
                 "success rate; PI = (ours - baseline) × 100, in percentage points."
                 if final.get("metric") == "success"
@@ -349,6 +377,9 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             ),
             "",
         ]
+        cost = _cost_line(final, name)
+        if cost:
+            lines += [cost, ""]
         if rpi_is_fragile(final):
             base = final["baseline"]["mean"]
             diff = final["best"]["mean"] - base if final.get("best") else float("nan")

@@ -375,3 +375,44 @@ def test_eureka_method_reward_only(tmp_path: Path):
     final = _json(run_dir / "final" / "summary.json")
     assert final["method"] == "eureka" and final["best"]["statuses"] == ["ok"]
     assert "# EUREKA-style baseline run" in (run_dir / "report.md").read_text()
+
+
+# ------------------------------------------------------------------- what it cost
+def _trained_steps(run_dir: Path) -> int:
+    return sum(_json(p)["steps"] for p in run_dir.glob("iter_*/cand_*/result.json"))
+
+
+def test_report_states_the_search_and_final_env_steps(smoke_run: Path):
+    from lesr_torchrl import rundir
+
+    summary = _json(smoke_run / "final" / "summary.json")
+    search = _trained_steps(smoke_run)
+    assert search > 0 and summary["search_steps"] == search
+    assert summary["final_budget"] == "same" and summary["baseline_steps"] == 150
+    baseline = _json(rundir.final_run_dir(smoke_run, "baseline", 0) / rundir.RESULT)
+    assert baseline["steps"] == 150
+    report = (smoke_run / "report.md").read_text()
+    assert f"Env steps spent: the search {search} (every candidate, as trained)" in report
+    assert f"+ the final run 150 per seed = {search + 150}" in report
+    assert "`--final-budget equal`" in report
+
+
+def test_final_budget_equal_trains_the_baseline_for_the_whole_compute(tmp_path: Path):
+    from lesr_torchrl import rundir
+
+    run_dir = run_search(tiny(tmp_path / "run", final_budget="equal", executor="inline"))
+    summary = _json(run_dir / "final" / "summary.json")
+    search = _trained_steps(run_dir)
+    assert summary["search_steps"] == search > 0
+    assert summary["baseline_steps"] == search + 150
+    baseline = _json(rundir.final_run_dir(run_dir, "baseline", 0) / rundir.RESULT)
+    best = _json(rundir.final_run_dir(run_dir, "best", 0) / rundir.RESULT)
+    assert baseline["steps"] == search + 150 and best["steps"] == 150
+    report = (run_dir / "report.md").read_text()
+    assert f"the baseline {search + 150} (equal compute)" in report
+    assert f"trained {search + 150} steps per seed: equal compute" in report
+
+
+def test_final_budget_is_checked():
+    with pytest.raises(ValueError, match="final_budget='same-ish' is not one of same, equal"):
+        SearchConfig.from_preset("smoke", final_budget="same-ish")

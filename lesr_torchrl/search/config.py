@@ -45,11 +45,13 @@ Method = Literal["lesr", "eureka"]
 Feedback = Literal["lipschitz", "return", "spectral", "none"]
 CandidateMode = Literal["lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source"]
 ExecutorName = Literal["local", "ray", "inline"]
+FinalBudget = Literal["same", "equal"]
 
 METHODS: tuple[str, ...] = get_args(Method)
 FEEDBACKS: tuple[str, ...] = get_args(Feedback)
 CANDIDATE_MODES: tuple[str, ...] = get_args(CandidateMode)
 EXECUTORS: tuple[str, ...] = get_args(ExecutorName)
+FINAL_BUDGETS: tuple[str, ...] = get_args(FinalBudget)
 
 # The default wall-clock limit of one training, from its step budget: LIMIT_FACTOR
 # times as long as it takes at REFERENCE_STEPS_PER_S (the TD3 rate measured on one
@@ -111,6 +113,10 @@ class SearchConfig:
             (LESR w/o ER), ``drop_source``.
         final_mode: the mode of the best pair's final training; ``None`` is
             ``mode`` (``"intrinsic_only"`` gives the paper's "Directly Intrinsic").
+        final_budget: the TD3 baseline's steps per seed in the final evaluation:
+            ``"same"`` (``n_final``, as the paper) or ``"equal"`` (the env steps of the
+            whole search, every candidate as trained, plus ``n_final``: LESR against TD3
+            at equal compute).
         llm: LLM spec (``anthropic``, ``offline``, ``replay:PATH``, ``openai``);
             ``None`` picks the default (anthropic when a key is set, else offline).
         llm_options: keywords for ``make_llm`` (``model``, ``base_url``,
@@ -162,6 +168,7 @@ class SearchConfig:
     intrinsic_weight: float | None = None
     mode: CandidateMode = "lesr"
     final_mode: CandidateMode | None = None
+    final_budget: FinalBudget = "same"
     llm: str | None = None
     llm_options: dict[str, Any] = field(default_factory=dict)
     executor: ExecutorName = "local"
@@ -188,6 +195,7 @@ class SearchConfig:
             ("feedback", self.feedback, FEEDBACKS),
             ("mode", self.mode, CANDIDATE_MODES),
             ("executor", self.executor, EXECUTORS),
+            ("final_budget", self.final_budget, FINAL_BUDGETS),
         ):
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is not one of {', '.join(allowed)}")

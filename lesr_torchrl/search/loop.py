@@ -549,6 +549,7 @@ class _Search:
             d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
             checked = CheckedCode.from_dict(rundir.read_json(d / rundir.CHECK)["checked"])
         n_final = self.config.n_final
+        baseline_steps = self._baseline_steps()
         for seed in self.config.seeds:
             if checked is not None:
                 job = self._train_job(
@@ -556,12 +557,29 @@ class _Search:
                 )
                 key = rundir.final_key("best", seed)
                 jobs[key] = (rundir.final_run_dir(self.run_dir, "best", seed), job)
-            job = self._train_job(None, steps=n_final, seed=seed, mode="baseline")
+            job = self._train_job(None, steps=baseline_steps, seed=seed, mode="baseline")
             key = rundir.final_key("baseline", seed)
             jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
         self._run_jobs(jobs, view)
         summary = self._final_summary(best is not None)
         rundir.write_json(rundir.final_dir(self.run_dir) / rundir.SUMMARY, summary)
+
+    def _search_steps(self) -> int:
+        """Env steps the search trained, every candidate as trained (failed ones too)."""
+        total = 0
+        for folder in rundir.iteration_dirs(self.run_dir):
+            for cand in rundir.candidate_dirs(folder):
+                path = cand / rundir.RESULT
+                if path.exists():
+                    total += int(rundir.read_json(path).get("steps") or 0)
+        return total
+
+    def _baseline_steps(self) -> int:
+        """The baseline's steps per seed: ``n_final``, or with ``final_budget="equal"``
+        the search's steps plus ``n_final`` (the compute LESR spent for its result)."""
+        if self.config.final_budget == "equal":
+            return self._search_steps() + self.config.n_final
+        return self.config.n_final
 
     def _final_summary(self, have_best: bool) -> dict[str, Any]:
         def arm(name: str) -> dict[str, Any]:
@@ -583,6 +601,11 @@ class _Search:
             "improvement_name": "PI" if metric == "success" else "RPI",
             "seeds": list(self.config.seeds),
             "n_final": self.config.n_final,
+            # What each figure cost: the search's env steps (all candidates, as
+            # trained), each final run's, and the baseline's (per seed).
+            "search_steps": self._search_steps(),
+            "final_budget": self.config.final_budget,
+            "baseline_steps": self._baseline_steps(),
             "algo": self.config.algo,
             "method": self.method.name,
             "baseline": baseline,
