@@ -418,3 +418,26 @@ def test_evaluation_plays_the_episodes_rollout_plays(task_id):
     assert len({round(e, 4) for e, _, _ in expected}) > 1 or success  # distinct episodes
     if code is not None:
         assert all(i != 0.0 for _, i, _ in played)
+
+
+def test_stock_env_trains_the_same_run_as_the_fused_one():
+    """TrainConfig.fused=False (torchrl's GymWrapper, TransformedEnv, CatTensors,
+    RewardSum) trains, evaluates and monitors to the same result, value for value."""
+    task = get_task("Hopper-v5")
+    code = check_code(PAIR, task).checked
+    results = [
+        train(
+            task,
+            code,
+            _tiny("td3", steps=300, random_steps=150, eval_every=150, eval_episodes=3, fused=fused),
+        )  # fmt: skip
+        for fused in (True, False)
+    ]
+    fused, stock = (dataclasses.asdict(r) for r in results)
+    assert fused["status"] == stock["status"] == "ok", (fused["error"], stock["error"])
+    for key in ("eval_curve", "score", "lipschitz", "spectral_norm", "nonfinite_counts", "steps"):
+        assert fused[key] == stock[key], key
+    assert (
+        fused["episode_stats"]["train_extrinsic_returns"]
+        == (stock["episode_stats"]["train_extrinsic_returns"])
+    )
