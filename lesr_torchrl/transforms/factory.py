@@ -461,22 +461,9 @@ def make_env(
         >>> td["next", "extrinsic_reward"].shape, td["next", "intrinsic_reward"].sum().item()
         (torch.Size([3, 1]), 0.0)
     """
-    if isinstance(task, str):
-        from lesr_torchrl.tasks import get_task
-
-        task = get_task(task)
-    _check_mode(mode)
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-    fused = resolve_fused(fused)
-    chain = lesr_transforms(
-        task,
-        code,
-        mode=mode,
-        intrinsic_weight=intrinsic_weight,
-        call_limit=call_limit,
-        fused=fused,
-    )
+    task, chain, fused = _task_chain(task, code, mode, intrinsic_weight, call_limit, fused)
     make = functools.partial(_make_base, task, device, fused)
     if num_envs == 1:
         base = make()
@@ -487,6 +474,32 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def _task_chain(
+    task: Task | str,
+    code: CheckedCode | None,
+    mode: str,
+    intrinsic_weight: float | None,
+    call_limit: float | None,
+    fused: bool | None,
+) -> tuple[Task, Compose, bool]:
+    """The task (an id resolved), its chain and whether it is the fused one."""
+    if isinstance(task, str):
+        from lesr_torchrl.tasks import get_task
+
+        task = get_task(task)
+    _check_mode(mode)
+    fused = resolve_fused(fused)
+    chain = lesr_transforms(
+        task,
+        code,
+        mode=mode,
+        intrinsic_weight=intrinsic_weight,
+        call_limit=call_limit,
+        fused=fused,
+    )
+    return task, chain, fused
 
 
 def make_eval_env(
@@ -519,20 +532,7 @@ def make_eval_env(
         >>> env.batch_size
         torch.Size([4])
     """
-    if isinstance(task, str):
-        from lesr_torchrl.tasks import get_task
-
-        task = get_task(task)
-    _check_mode(mode)
-    fused = resolve_fused(fused)
-    chain = lesr_transforms(
-        task,
-        code,
-        mode=mode,
-        intrinsic_weight=intrinsic_weight,
-        call_limit=call_limit,
-        fused=fused,
-    )
+    task, chain, fused = _task_chain(task, code, mode, intrinsic_weight, call_limit, fused)
     batch = EpisodeBatch(functools.partial(_make_base, task, device, fused), episodes)
     return (LesrEnv if fused else TransformedEnv)(batch, chain)
 
