@@ -282,3 +282,32 @@ def test_ppo_update_is_finite_and_updates_normaliser():
     assert np.isfinite(q) and np.isfinite(a)
     np.testing.assert_allclose(parts.norm.mean.numpy(), td["obs"].double().mean(0).numpy())
     assert parts.norm.count.item() == B
+
+
+def test_untested_torchrl_takes_the_stock_paths_of_the_fast_pieces(monkeypatch):
+    """On a torchrl / tensordict other than the tested ones the objectives' fast pieces
+    that read private hooks step aside: the exploration noise is the stock module's
+    draw, the modules write through the parent's path, sampling is rb.sample."""
+    from tensordict import TensorDict
+    from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
+    from torchrl.modules import AdditiveGaussianModule
+
+    from lesr_torchrl import _versions
+    from lesr_torchrl.objectives import make_parts
+    from lesr_torchrl.objectives.parts import DirectSampler
+
+    spec = Bounded(-1.0, 1.0, (2,))
+    learner = make_parts("td3", 3, spec, obs_key="obs", hidden=(8,), lr=3e-4, gamma=0.99)
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), batch_size=4)
+    assert isinstance(learner.sampler(rb, 4), DirectSampler)
+    monkeypatch.setattr(_versions, "internals_tested", lambda: False)
+    assert learner.sampler(rb, 4) == rb.sample
+    noise = learner.parts.exploration_policy[1]
+    stock = AdditiveGaussianModule(spec=spec, sigma_init=1.0, sigma_end=1.0, std=0.1)
+    action = torch.tensor([0.95, -0.2])
+    torch.manual_seed(0)
+    ours = noise._add_noise(action.clone())
+    torch.manual_seed(0)
+    assert torch.equal(ours, stock._add_noise(action.clone()))
+    td = learner.parts.actor(TensorDict(obs=torch.zeros(5, 3), batch_size=[5]))
+    assert td["action"].shape == (5, 2)

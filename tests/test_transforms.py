@@ -597,9 +597,11 @@ def test_lean_gym_step_equals_the_stock_gym_wrapper(task_id):
 
 
 def test_fused_on_an_untested_torchrl_is_a_clear_choice(monkeypatch, caplog):
+    from lesr_torchrl import _versions
     from lesr_torchrl.transforms import _internals
 
-    monkeypatch.setattr(_internals, "versions", lambda: ("0.99.0", "0.99.0"))
+    monkeypatch.setattr(_versions, "versions", lambda: ("0.99.0", "0.99.0"))
+    monkeypatch.setattr(_versions, "internals_tested", lambda: False)
     monkeypatch.setattr(_internals, "_warned", [])
     with pytest.raises(RuntimeError, match=r"fused=False .*constraints.txt"):
         make_env("Swimmer-v5", mode="baseline", fused=True)

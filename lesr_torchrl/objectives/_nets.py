@@ -6,6 +6,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from lesr_torchrl import _versions
+
 __all__ = ["DirectWriteModule", "ScaledTanh", "action_bounds", "mlp"]
 
 
@@ -105,7 +107,8 @@ class DirectWriteModule(TensorDictModule):
 
     def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
         if (
-            tensordict_out is None
+            _versions.internals_tested()  # a private hook of the tested tensordict
+            and tensordict_out is None
             and self.inplace is True
             and all(isinstance(t, torch.Tensor) for t in tensors)
         ):

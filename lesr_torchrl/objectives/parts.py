@@ -17,6 +17,7 @@ from typing import Any, Literal
 
 import torch
 
+from lesr_torchrl import _versions
 from lesr_torchrl.objectives.ppo import PPOParts, make_ppo
 from lesr_torchrl.objectives.sac import SACParts, make_sac
 from lesr_torchrl.objectives.td3 import FastTD3Loss, TD3Parts, make_td3
@@ -61,7 +62,8 @@ class Learner:
     def sampler(self, rb, batch_size: int) -> Callable[[], Any]:
         """Draws one minibatch from ``rb``: plain tensors for TD3's fast loss (read from
         the buffer's storage directly, :class:`DirectSampler`), ``rb.sample()`` else."""
-        if self.algo == "td3" and isinstance(self.parts.loss, FastTD3Loss):
+        fast = self.algo == "td3" and isinstance(self.parts.loss, FastTD3Loss)
+        if fast and _versions.internals_tested():  # it reads the storage's private tensors
             return DirectSampler(rb, batch_size, self.parts.obs_key)
         return rb.sample
 

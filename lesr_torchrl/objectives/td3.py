@@ -25,6 +25,7 @@ from torch import nn
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
+from lesr_torchrl import _versions
 from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_bounds, mlp
 
 __all__ = ["FastGaussianNoise", "FastTD3Loss", "ForeachSoftUpdate", "TD3Parts", "make_td3"]
@@ -253,6 +254,8 @@ class FastGaussianNoise(AdditiveGaussianModule):
     _bounds: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def _add_noise(self, action: torch.Tensor) -> torch.Tensor:
+        if not _versions.internals_tested():  # the parent's private hook changes
+            return super()._add_noise(action)
         bounds = self._bounds
         if bounds is None:
             if self._spec is None:  # the parent's message

@@ -22,12 +22,14 @@ import logging
 from typing import Any
 
 import torch
-import torchrl
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, GymWrapper, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
+
+from lesr_torchrl import _versions
+from lesr_torchrl._versions import TESTED, internals_tested, versions
 
 __all__ = [
     "TESTED",
@@ -45,27 +47,6 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-# (torchrl, tensordict) major.minor the fast paths were written and tested against.
-TESTED = (("0", "14"), ("0", "14"))
-
-
-def versions() -> tuple[str, str]:
-    """The installed torchrl and tensordict versions."""
-    import tensordict
-
-    return torchrl.__version__, tensordict.__version__
-
-
-def _major_minor(version: str) -> tuple[str, ...]:
-    return tuple(version.split("+")[0].split(".")[:2])
-
-
-def internals_tested() -> bool:
-    """Whether the installed torchrl and tensordict are the versions the fast paths
-    were tested on (same major.minor as :data:`TESTED`)."""
-    tr, td = versions()
-    return (_major_minor(tr), _major_minor(td)) == TESTED
-
 
 def resolve_fused(fused: bool | None) -> bool:
     """Whether to build the fused chain: ``None`` picks it on the tested versions and
@@ -78,9 +59,9 @@ def resolve_fused(fused: bool | None) -> bool:
     """
     if fused is not None and not fused:
         return False
-    if internals_tested():
+    if _versions.internals_tested():
         return True
-    tr, td = versions()
+    tr, td = _versions.versions()
     tested = "torchrl {}.{} and tensordict {}.{}".format(*TESTED[0], *TESTED[1])
     if fused:
         raise RuntimeError(
@@ -172,7 +153,7 @@ class LeanGymWrapper(GymWrapper):
         import gymnasium
         from torchrl.data.tensor_specs import _CHECK_SPEC_ENCODE
 
-        if not internals_tested() or int(gymnasium.__version__.split(".")[0]) < 1:
+        if not _versions.internals_tested() or int(gymnasium.__version__.split(".")[0]) < 1:
             return False
         if _CHECK_SPEC_ENCODE:  # the stock step then checks every value against its spec
             return False
