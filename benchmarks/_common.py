@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["fmt", "markdown_table", "median", "parser", "write_json"]
+__all__ = ["at_least", "fmt", "given", "markdown_table", "median", "parser", "write_json"]
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -30,6 +30,24 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a short run (a few minutes)")
     p.add_argument("--json", metavar="PATH", default=None, help="write the figures as JSON")
     return p
+
+
+def given(value: Any, default: Any) -> Any:
+    """A flag's value, or ``default`` when it was not given (0 is a value).
+
+    Examples:
+        >>> given(None, 5), given(0, 5)
+        (5, 0)
+    """
+    return default if value is None else value
+
+
+def at_least(p: argparse.ArgumentParser, checks: Sequence[tuple[str, float, float]]) -> None:
+    """``p.error`` (one line, exit 2) for the first ``(flag, value, lowest)`` below its
+    lowest allowed value."""
+    for flag, value, low in checks:
+        if value < low:
+            p.error(f"{flag} must be >= {low}, got {value}")
 
 
 def write_json(path: str | os.PathLike | None, data: dict[str, Any]) -> None:

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import fmt, markdown_table, median, parser, write_json  # noqa: E402
+from _common import at_least, fmt, given, markdown_table, median, parser, write_json  # noqa: E402
 
 __all__ = ["measure"]
 
@@ -129,21 +129,12 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--cores", type=int, default=None, help="C (default: the machine's)")
     args = p.parse_args(argv)
 
-    def given(value, default):
-        return default if value is None else value
-
     k = given(args.candidates, 4 if args.quick else 6)
     steps = given(args.steps, 2500 if args.quick else 10_000)
     rounds = given(args.rounds, 2 if args.quick else 3)
     cores = given(args.cores, os.cpu_count() or 1)
-    for flag, value, low in (
-        ("--candidates", k, 1),
-        ("--steps", steps, 10),
-        ("--rounds", rounds, 1),
-        ("--cores", cores, 1),
-    ):
-        if value < low:
-            p.error(f"{flag} must be >= {low}, got {value}")
+    at_least(p, [("--candidates", k, 1), ("--steps", steps, 10), ("--rounds", rounds, 1),
+                 ("--cores", cores, 1)])  # fmt: skip
     random_steps = steps // 5
     out = measure(k, steps, random_steps, rounds, cores)
     med = {name: median(v) for name, v in out["times_s"].items()}

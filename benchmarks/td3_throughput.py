@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import fmt, markdown_table, median, parser, write_json  # noqa: E402
+from _common import at_least, fmt, given, markdown_table, median, parser, write_json  # noqa: E402
 
 __all__ = ["collect_rates", "ours_td3", "plain_td3", "update_rates"]
 
@@ -460,9 +460,6 @@ def main(argv=None) -> int:
     )
     args = p.parse_args(argv)
 
-    def given(value, default):
-        return default if value is None else value
-
     rounds = given(args.rounds, 3 if args.quick else 5)
     learn = given(args.learn_steps, 1000 if args.quick else 5000)
     protocol = {
@@ -476,9 +473,7 @@ def main(argv=None) -> int:
               ("--whole-steps", protocol["steps"], 1), ("--whole-random", protocol["random_steps"], 0),
               ("--whole-eval-every", protocol["eval_every"], 1), ("--whole-eval-episodes", protocol["eval_episodes"], 1),
               ("--whole-rounds", whole_rounds, 1)]  # fmt: skip
-    for flag, value, low in checks:
-        if value < low:
-            p.error(f"{flag} must be >= {low}, got {value}")
+    at_least(p, checks)
     if protocol["random_steps"] >= protocol["steps"]:
         p.error("--whole-random must be below --whole-steps (the run needs a learning phase)")
     torch.set_num_threads(1)

@@ -549,7 +549,8 @@ class _Search:
             d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
             checked = CheckedCode.from_dict(rundir.read_json(d / rundir.CHECK)["checked"])
         n_final = self.config.n_final
-        baseline_steps = self._baseline_steps()
+        search_steps = self._search_steps()
+        baseline_steps = self._baseline_steps(search_steps)
         for seed in self.config.seeds:
             if checked is not None:
                 job = self._train_job(
@@ -561,7 +562,7 @@ class _Search:
             key = rundir.final_key("baseline", seed)
             jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
         self._run_jobs(jobs, view)
-        summary = self._final_summary(best is not None)
+        summary = self._final_summary(best is not None, search_steps, baseline_steps)
         rundir.write_json(rundir.final_dir(self.run_dir) / rundir.SUMMARY, summary)
 
     def _search_steps(self) -> int:
@@ -574,14 +575,16 @@ class _Search:
                     total += int(rundir.read_json(path).get("steps") or 0)
         return total
 
-    def _baseline_steps(self) -> int:
+    def _baseline_steps(self, search_steps: int) -> int:
         """The baseline's steps per seed: ``n_final``, or with ``final_budget="equal"``
         the search's steps plus ``n_final`` (the compute LESR spent for its result)."""
         if self.config.final_budget == "equal":
-            return self._search_steps() + self.config.n_final
+            return search_steps + self.config.n_final
         return self.config.n_final
 
-    def _final_summary(self, have_best: bool) -> dict[str, Any]:
+    def _final_summary(
+        self, have_best: bool, search_steps: int, baseline_steps: int
+    ) -> dict[str, Any]:
         def arm(name: str) -> dict[str, Any]:
             scores, statuses = [], []
             for seed in self.config.seeds:
@@ -603,9 +606,9 @@ class _Search:
             "n_final": self.config.n_final,
             # What each figure cost: the search's env steps (all candidates, as
             # trained), each final run's, and the baseline's (per seed).
-            "search_steps": self._search_steps(),
+            "search_steps": search_steps,
             "final_budget": self.config.final_budget,
-            "baseline_steps": self._baseline_steps(),
+            "baseline_steps": baseline_steps,
             "algo": self.config.algo,
             "method": self.method.name,
             "baseline": baseline,
