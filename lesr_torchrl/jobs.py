@@ -34,6 +34,10 @@ class TrainJob:
             registered in its own process only (``register_task``).
         reward_components: also compute the EUREKA-style statistics of each reward
             component of the code, stored in ``episode_stats["reward_components"]``.
+        stop_at: train up to this env step only (a rung of a race); ``None``: all
+            of ``config["steps"]``.
+        checkpoint: the training's checkpoint file: continued from when it exists,
+            written when the training stops sound (see :func:`~lesr_torchrl.train.train`).
 
     Examples:
         >>> job = TrainJob("Swimmer-v5", {"steps": 150})
@@ -47,6 +51,8 @@ class TrainJob:
     task_files: tuple[str, ...] = ()
     task_def: dict[str, Any] | None = None
     reward_components: bool = False
+    stop_at: int | None = None
+    checkpoint: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -56,6 +62,8 @@ class TrainJob:
             "checked": self.checked.to_dict() if self.checked is not None else None,
             "config": dict(self.config),
             "reward_components": self.reward_components,
+            "stop_at": self.stop_at,
+            "checkpoint": self.checkpoint,
         }
 
     @classmethod
@@ -69,6 +77,8 @@ class TrainJob:
             task_files=tuple(d.get("task_files") or ()),
             task_def=d.get("task_def") or None,
             reward_components=bool(d.get("reward_components")),
+            stop_at=d.get("stop_at"),
+            checkpoint=d.get("checkpoint"),
         )
 
 
@@ -114,7 +124,15 @@ def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | No
             def on_eval(step: int, score: float) -> None:
                 progress({"eval": [int(step), float(score)]})
 
-        result = train(task, job.checked, config, progress=report, on_eval=on_eval)
+        result = train(
+            task,
+            job.checked,
+            config,
+            progress=report,
+            on_eval=on_eval,
+            checkpoint=job.checkpoint,
+            stop_at=job.stop_at,
+        )
         if job.reward_components and job.checked is not None:
             result.episode_stats["reward_components"] = _reward_components(task, job.checked.code)
         return result.to_dict()

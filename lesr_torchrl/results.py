@@ -23,7 +23,9 @@ class CandidateResult:
     ``score`` is the mean of the last evaluations (mean return for MuJoCo tasks,
     success rate for robotics tasks). ``lipschitz`` has one entry per dimension of
     the joint state ``s_c`` (source dims first), named by ``lipschitz_names``;
-    ``lipschitz_source_dim`` tells where the extra dims start.
+    ``lipschitz_source_dim`` tells where the extra dims start. ``segments`` are the
+    ``[start, stop]`` env steps of each process that trained it: one for a training
+    run in one go, one per rung for a raced candidate continued from its checkpoints.
     """
 
     task: str
@@ -44,6 +46,7 @@ class CandidateResult:
     error: str = ""
     diverged_step: int | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    segments: list[list[int]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -73,7 +76,9 @@ class CandidateRecord:
     A slot that never yielded a valid pair has status ``"invalid"`` and its last
     rejection as ``error``. ``episode_stats`` and ``components`` (the EUREKA-style
     statistics of each reward component) are ``None`` for a candidate that never
-    trained, and then absent from :meth:`to_dict`.
+    trained, and then absent from :meth:`to_dict`. ``steps`` is how far it trained
+    of its ``budget`` (``n_small``): less when a race stopped it, so its score and
+    constants are partial.
 
     Examples:
         >>> r = CandidateRecord(iteration=0, sample=1, source_dim=8, error="no code")
@@ -95,6 +100,8 @@ class CandidateRecord:
     spectral_norm: float = float("nan")
     episode_stats: dict[str, Any] | None = None
     components: dict[str, Any] | None = None
+    steps: int = 0
+    budget: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -6,7 +6,9 @@ Every name a run directory holds is spelled here once::
              /llm_transcript.jsonl      every LLM request and answer
              /events.jsonl              one line per training started/ended
              /iter_<i>/cand_<k>/{response.md, code.py, check.json, result.json, curve.csv}
+             /iter_<i>/cand_<k>/checkpoint.pt   a raced candidate's state between rungs
              /iter_<i>/feedback.md      analysis prompt and the LLM's answer
+             /iter_<i>/race.json        the race's rungs (--schedule halving)
              /best/{code.py, summary.json}
              /final/{best,baseline}_seed<s>/{result.json, curve.csv}
              /final/summary.json
@@ -82,8 +84,12 @@ CODE = "code.py"
 CHECK = "check.json"
 RESULT = "result.json"
 CURVE = "curve.csv"
+# A raced candidate's training state at its last rung end (deleted once the race ends).
+CHECKPOINT = "checkpoint.pt"
 # The analysis of one iteration, in its directory.
 FEEDBACK = "feedback.md"
+# The race of one iteration (--schedule halving): its rungs, scores and survivors.
+RACE = "race.json"
 # The summary of best/ and of final/.
 SUMMARY = "summary.json"
 # Folders of the run directory.
@@ -184,11 +190,16 @@ def new_run_dir(out: str | os.PathLike[str] | None, runs_root: str | os.PathLike
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` to ``path`` whole or not at all: write a temporary file beside
     it, flush it to disk, rename it over ``path``. The folder is created."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """:func:`write_text` of bytes (a checkpoint)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
+    with open(tmp, "wb") as f:
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

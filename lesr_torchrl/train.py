@@ -81,6 +81,8 @@ def train(
     *,
     progress: ProgressFn | None = None,
     on_eval: Callable[[int, float], None] | None = None,
+    checkpoint: str | os.PathLike[str] | None = None,
+    stop_at: int | None = None,
 ) -> CandidateResult:
     """Train one pair of functions (or the baseline) and return its result record.
 
@@ -104,6 +106,21 @@ def train(
         progress: called after each collector batch (and every few hundred
             evaluation steps) with ``(step, total_steps, steps_per_s, last_score)``.
         on_eval: called with ``(step, score)`` after each evaluation.
+        checkpoint: a file of this training's state. When it exists the training
+            continues from it (networks, optimizers, replay buffer, random generators,
+            curve and counters; the env starts a new episode) instead of starting;
+            when the run stops sound (status ``ok``) the state is written there, so a
+            later call continues. The checkpoint must be of this task, pair and
+            training configuration (wall-clock, memory and logging settings may
+            differ).
+        stop_at: stop after this many env steps (of ``config.steps``, which still
+            sets every schedule: the random phase, PPO's learning-rate decay), with
+            an evaluation there; ``None``: ``config.steps``. With ``checkpoint``
+            this trains one stretch of a longer training (a rung of a race).
+
+    Raises:
+        ValueError: ``stop_at`` is not in ``1..config.steps``, or ``checkpoint``
+            is unreadable or of another training.
 
     Examples:
         >>> cfg = TrainConfig(steps=300, random_steps=100, eval_every=150, eval_episodes=1)
@@ -136,9 +153,18 @@ def train(
     if code is None:
         config = dataclasses.replace(config, mode="baseline")
         result.config["mode"] = "baseline"
+    if stop_at is not None and not 1 <= stop_at <= config.steps:
+        raise ValueError(f"stop_at={stop_at!r}: must be in 1..steps ({config.steps})")
+    saved = None
+    if checkpoint is not None and Path(checkpoint).exists():
+        from lesr_torchrl.checkpoint import load_for
+
+        saved = load_for(checkpoint, _identity(task, code, result.config))
     threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     run = _Run(task, code, config, result, start, progress, on_eval)
+    run.checkpoint, run.saved = checkpoint, saved
+    run.end = config.steps if stop_at is None else stop_at
     from lesr_torchrl.transforms import CandidateFunctionError, CandidateTimeoutError
     from lesr_torchrl.watchdog import CallTimeout, MemoryLimitExceeded, memory_limit
 
@@ -186,7 +212,7 @@ def train(
     finally:
         torch.set_num_threads(threads)
         run.finish()
-        result.wall_time_s = time.monotonic() - start
+        result.wall_time_s = run.prior_wall_s + time.monotonic() - start
     return result
 
 
@@ -197,6 +223,7 @@ class _Run:
         self.task, self.code, self.cfg, self.result = task, code, config, result
         self.start, self.progress_fn, self.on_eval = start, progress, on_eval
         self.env = self.eval_env = self.collector = self.monitor = self.logger = None
+        self.buffer = None
         self.parts = None
         self.callers = []  # the candidate functions' callers (bounds, counts)
         self.frames = 0
@@ -206,6 +233,13 @@ class _Run:
         self.train_success: list[float] = []
         self.nonfinite_losses = 0
         self._ep_success = None
+        # Continuing a training (train(checkpoint=..., stop_at=...)): see _restore.
+        self.checkpoint = self.saved = None
+        self.end = config.steps  # the env step this process stops at
+        self.start_frames = 0  # the env step this process started at
+        self.updates = 0
+        self.prior_wall_s = 0.0
+        self.segments: list[list[int]] = []
 
     # -- setup -------------------------------------------------------------------
     def _build(self) -> None:
@@ -224,7 +258,10 @@ class _Run:
             call_limit=cfg.call_limit_s,
             fused=cfg.fused,
         )
-        self.env = make_env(self.task, self.code, seed=cfg.seed, **kwargs)
+        if self.saved is not None:
+            self.start_frames = self.frames = int(self.saved["frames"])
+        # A continued training starts a new episode, on a reset stream of its own.
+        self.env = make_env(self.task, self.code, seed=cfg.seed + self.start_frames, **kwargs)
         # The evaluation's episodes are played side by side (one policy call per step).
         self.eval_env = make_eval_env(
             self.task, self.code, episodes=min(cfg.eval_episodes, EVAL_BATCH), **kwargs
@@ -299,28 +336,108 @@ class _Run:
         ):
             self._evaluate()
             self._report()
+        if self.checkpoint is not None:
+            self._save()
+
+    # -- continuing a training ---------------------------------------------------
+    def _restore(self, rb) -> None:
+        """Load the checkpoint's state into the freshly built run (before its loop)."""
+        from lesr_torchrl.checkpoint import set_rng_state
+
+        state = self.saved
+        if state is None:
+            return
+        self.parts.load_state_dict(state["learner"])
+        if rb is not None:
+            rb.load_state_dict(state["buffer"])
+        self.monitor.load_state_dict(state["monitor"])
+        book = state["run"]
+        self.updates = int(book["updates"])
+        self.nonfinite_losses = int(book["nonfinite_losses"])
+        self.last_score = float(book["last_score"])
+        self.train_ext, self.train_int = list(book["train_ext"]), list(book["train_int"])
+        self.train_success = list(book["train_success"])
+        self.prior_wall_s = float(book["wall_time_s"])
+        self.segments = [list(seg) for seg in book["segments"]]
+        self.result.eval_curve = [(int(s), float(v)) for s, v in book["eval_curve"]]
+        self.result.episode_stats.update(book["eval_stats"])
+        if len(book["callers"]) != len(self.callers):
+            raise ValueError("the checkpoint's candidate functions differ from this run's")
+        for caller, saved in zip(self.callers, book["callers"], strict=True):
+            caller.counts[:] = saved["counts"].numpy()
+            caller.clamped[:] = saved["clamped"].numpy()
+            caller.states, caller.bad_states = int(saved["states"]), int(saved["bad_states"])
+        set_rng_state(state["rng"])
+
+    def _segments(self) -> list[list[int]]:
+        """The stretches trained so far, this process's included when it trained any."""
+        mine = [[self.start_frames, self.frames]] if self.frames > self.start_frames else []
+        return [*self.segments, *mine]
+
+    def _save(self) -> None:
+        import torch
+
+        from lesr_torchrl.checkpoint import rng_state, save_checkpoint
+
+        stats = self.result.episode_stats
+        book = {
+            "updates": self.updates,
+            "nonfinite_losses": self.nonfinite_losses,
+            "last_score": self.last_score,
+            "train_ext": self.train_ext,
+            "train_int": self.train_int,
+            "train_success": self.train_success,
+            "wall_time_s": self.prior_wall_s + time.monotonic() - self.start,
+            "segments": self._segments(),
+            "eval_curve": [[s, v] for s, v in self.result.eval_curve],
+            "eval_stats": {k: stats[k] for k in stats if k.startswith("eval_")},
+            "callers": [
+                {
+                    "counts": torch.from_numpy(c.counts.copy()),
+                    "clamped": torch.from_numpy(c.clamped.copy()),
+                    "states": c.states,
+                    "bad_states": c.bad_states,
+                }
+                for c in self.callers
+            ],
+        }
+        state = {
+            "identity": _identity(self.task, self.code, self.result.config),
+            "frames": self.frames,
+            "learner": self.parts.state_dict(),
+            "buffer": None if self.buffer is None else self.buffer.state_dict(),
+            "monitor": self.monitor.state_dict(),
+            "rng": rng_state(),
+            "run": book,
+        }
+        save_checkpoint(self.checkpoint, state)
 
     def _off_policy(self) -> None:
         from torchrl.data import LazyTensorStorage, ReplayBuffer
 
         cfg, parts = self.cfg, self.parts
-        fpb = _batch_frames(cfg)
-        random_frames = cfg.random_steps
+        start, end = self.start_frames, self.end
+        fpb = _batch_frames(cfg, start, end)
         collector = _make_collector(
-            self.env, self.parts.collect_policy, fpb, cfg.steps, random_frames
+            self.env,
+            self.parts.collect_policy,
+            fpb,
+            max(end - start, 1),
+            max(0, cfg.random_steps - start),
         )
         self.collector = collector
         self._monitor(collector)
-        rb = ReplayBuffer(
+        rb = self.buffer = ReplayBuffer(
             storage=LazyTensorStorage(min(cfg.buffer_size, cfg.steps)), batch_size=cfg.batch_size
         )
+        self._restore(rb)
         keys = [self.key, "action"]
         next_keys = [self.key, "reward", "terminated", "done"]
         sample_fn = parts.sampler(rb, cfg.batch_size)
-        updates = 0
-        next_eval = cfg.eval_every
+        updates = self.updates
+        next_eval = _next_eval(cfg.eval_every, start)
         q_sum, q_n = 0.0, 0
-        for batch in collector:
+        for batch in collector if start < end else ():
             batch = batch.reshape(-1)
             self._episode_stats(batch)
             rb.extend(batch.select(*keys, *[("next", k) for k in next_keys]))
@@ -328,6 +445,7 @@ class _Run:
             target_updates = max(0, self.frames - cfg.random_steps)
             while updates < target_updates:
                 updates += 1
+                self.updates = updates
                 q, a, actor = parts.learn(sample_fn(), updates)
                 if not math.isfinite(q) or (actor and not math.isfinite(a)):
                     self.nonfinite_losses += 1
@@ -347,17 +465,21 @@ class _Run:
             self._report()
             self._check_time()
             self._check_bounds()
-            if self.frames >= cfg.steps:
+            if self.frames >= end:
                 break
 
     def _on_policy(self) -> None:
         cfg, parts = self.cfg, self.parts
+        start, end = self.start_frames, self.end
         fpb = max(1, min(cfg.batch_size, cfg.steps))
-        collector = _make_collector(self.env, self.parts.collect_policy, fpb, cfg.steps, 0)
+        collector = _make_collector(
+            self.env, self.parts.collect_policy, fpb, max(end - start, 1), 0
+        )
         self.collector = collector
         self._monitor(collector)
-        next_eval = cfg.eval_every
-        for batch in collector:
+        self._restore(None)
+        next_eval = _next_eval(cfg.eval_every, start)
+        for batch in collector if start < end else ():
             self._episode_stats(batch.reshape(-1))
             self.frames += batch.numel()
             lr = cfg.lr * max(0.0, 1.0 - (self.frames - fpb) / cfg.steps) if cfg.lr_decay else None
@@ -374,7 +496,7 @@ class _Run:
             self._report()
             self._check_time()
             self._check_bounds()
-            if self.frames >= cfg.steps:
+            if self.frames >= end:
                 break
 
     # -- bookkeeping -------------------------------------------------------------
@@ -465,12 +587,14 @@ class _Run:
         if self.progress_fn is None:
             return
         elapsed = max(time.monotonic() - self.start, 1e-9)
-        self.progress_fn(self.frames, self.cfg.steps, self.frames / elapsed, self.last_score)
+        rate = (self.frames - self.start_frames) / elapsed
+        self.progress_fn(self.frames, self.end, rate, self.last_score)
 
     def finish(self) -> None:
         """Fill the result from whatever the run reached, then release the envs."""
         r = self.result
         r.steps = self.frames
+        r.segments = self._segments()
         curve = [s for _, s in r.eval_curve]
         if curve:
             last = curve[-self.cfg.score_last :]
@@ -529,11 +653,17 @@ class _Run:
 EVAL_BATCH = 10
 
 
-def _batch_frames(cfg: TrainConfig) -> int:
+def _batch_frames(cfg: TrainConfig, start: int = 0, end: int | None = None) -> int:
     """The largest batch size <= ``frames_per_batch`` that divides the run's step count,
-    its random phase and its evaluation period, so that batches end exactly there."""
-    g = math.gcd(cfg.steps, cfg.random_steps or 0, cfg.eval_every or 0)
+    its random phase and its evaluation period (and where this process starts and
+    stops), so that batches end exactly there."""
+    g = math.gcd(cfg.steps, cfg.random_steps or 0, cfg.eval_every or 0, start, end or 0)
     return max(d for d in range(1, max(1, min(cfg.frames_per_batch, g)) + 1) if g % d == 0)
+
+
+def _next_eval(every: int, start: int) -> int:
+    """The first evaluation step after ``start`` (evaluations every ``every`` steps)."""
+    return (start // every + 1) * every if every else 0
 
 
 def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps: int):
@@ -559,6 +689,12 @@ def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps
         # the LipschitzMonitor splits episodes by done/truncated alone.
         track_traj_ids=False,
     )
+
+
+def _identity(task: Task, code: CheckedCode | None, config: dict[str, Any]) -> dict[str, Any]:
+    from lesr_torchrl.checkpoint import identity
+
+    return identity(task.id, "" if code is None else code.code, config)
 
 
 def _config_dict(config: TrainConfig) -> dict[str, Any]:

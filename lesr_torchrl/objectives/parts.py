@@ -10,6 +10,7 @@ what their builders return, wrapped here, so the loop has no per-algorithm branc
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -88,6 +89,36 @@ class Learner:
     def learn_batch(self, batch, *, lr: float | None = None) -> tuple[float, float]:
         """PPO's update on one collected batch (``lr``: this batch's learning rate)."""
         return self.parts.update(batch, lr=lr)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Every network's and optimizer's state (targets, exploration noise, SAC's
+        temperature, PPO's state normaliser included), by the parts' field names."""
+        out = {}
+        for f in dataclasses.fields(self.parts):
+            value = getattr(self.parts, f.name)
+            if isinstance(value, torch.nn.Module | torch.optim.Optimizer):
+                out[f.name] = value.state_dict()
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output into these parts (in place: the optimizers
+        keep updating the same parameters).
+
+        Raises:
+            ValueError: ``state`` is of other parts (another algorithm or network).
+        """
+        mine = self.state_dict()
+        if set(state) != set(mine):
+            raise ValueError(
+                f"the saved learner has parts {sorted(state)}, this {self.algo} learner "
+                f"{sorted(mine)}"
+            )
+        for name, value in state.items():
+            try:
+                getattr(self.parts, name).load_state_dict(value)
+            except (RuntimeError, ValueError, KeyError) as err:
+                first = str(err).strip().splitlines()[0]
+                raise ValueError(f"the saved {name} does not fit this learner: {first}") from None
 
     def critic_spectral_norm(self) -> float:
         """Spectral-norm bound of the (first) critic, from the weights the loss trained

@@ -214,6 +214,16 @@ def _performance_measure(task: Task) -> str:
     return "accumulated reward: mean episode return over the evaluation episodes"
 
 
+def _partial(cand: Any) -> tuple[int, int] | None:
+    """``(steps, budget)`` of a candidate trained short of its budget (a race stopped
+    it), else ``None``."""
+    steps = _candidate_value(cand, "steps", None)
+    budget = _candidate_value(cand, "budget", None)
+    if isinstance(steps, int) and isinstance(budget, int) and 0 < steps < budget:
+        return steps, budget
+    return None
+
+
 def _candidate_value(cand: Any, key: str, default: Any = None) -> Any:
     if isinstance(cand, Mapping):
         return cand.get(key, default)
@@ -272,10 +282,23 @@ def _results_text(task: Task, candidates: Sequence[Any], feedback: str) -> str:
                 )
             blocks.append("\n".join(lines))
             continue
-        lines.append(
-            f"Final policy performance ({measure}): "
-            f"{format_value(_candidate_value(cand, 'score', None))}"
-        )
+        partial = _partial(cand)
+        if partial:
+            steps, budget = partial
+            lines.append(
+                f"Trained {steps:,} of {budget:,} env steps: the race stopped it there "
+                "(successive halving), so its performance and every figure below are "
+                f"partial, measured over its first {steps:,} steps."
+            )
+            lines.append(
+                f"Policy performance at step {steps:,} ({measure}): "
+                f"{format_value(_candidate_value(cand, 'score', None))}"
+            )
+        else:
+            lines.append(
+                f"Final policy performance ({measure}): "
+                f"{format_value(_candidate_value(cand, 'score', None))}"
+            )
         if feedback == "lipschitz":
             lines.extend(_lipschitz_block(task, cand, "reward"))
         elif feedback == "return":
@@ -312,7 +335,9 @@ def analysis_prompt(
         task: a task or a registry id.
         candidates: dicts with ``code``, ``score``, ``status``, ``error``,
             ``lipschitz``, ``lipschitz_names``, ``source_dim`` (and ``spectral_norm``
-            for the spectral mode); missing keys read as absent.
+            for the spectral mode); missing keys read as absent. A candidate with
+            ``steps`` below its ``budget`` (a race stopped it) is shown as partial,
+            with how far it trained.
         feedback: one of ``lipschitz``, ``return``, ``spectral``, ``none``.
         template_dir: folder overriding the package templates.
 
@@ -349,8 +374,14 @@ def _history_text(task: Task, history: Sequence[Mapping[str, Any]]) -> str:
                 status = code.get("status", "ok")
                 text = str(code.get("code", "")).strip()
                 header = f"State revision code {k} of iteration {iteration}"
+                partial = _partial(code)
                 if status != "ok":
                     header += f" (status: {status})"
+                elif partial and score is not None:
+                    header += (
+                        f" (performance {format_value(score)} after {partial[0]:,} of "
+                        f"{partial[1]:,} steps: stopped by the race)"
+                    )
                 elif score is not None:
                     header += f" (final performance: {format_value(score)})"
             else:

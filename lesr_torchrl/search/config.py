@@ -33,6 +33,8 @@ __all__ = [
     "ExecutorName",
     "Feedback",
     "Method",
+    "SCHEDULES",
+    "Schedule",
     "SearchConfig",
     "check_llm",
     "read_run_config",
@@ -46,12 +48,14 @@ Feedback = Literal["lipschitz", "return", "spectral", "none"]
 CandidateMode = Literal["lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source"]
 ExecutorName = Literal["local", "ray", "inline"]
 FinalBudget = Literal["same", "equal"]
+Schedule = Literal["full", "halving"]
 
 METHODS: tuple[str, ...] = get_args(Method)
 FEEDBACKS: tuple[str, ...] = get_args(Feedback)
 CANDIDATE_MODES: tuple[str, ...] = get_args(CandidateMode)
 EXECUTORS: tuple[str, ...] = get_args(ExecutorName)
 FINAL_BUDGETS: tuple[str, ...] = get_args(FinalBudget)
+SCHEDULES: tuple[str, ...] = get_args(Schedule)
 
 # The default wall-clock limit of one training, from its step budget: LIMIT_FACTOR
 # times as long as it takes at REFERENCE_STEPS_PER_S (the TD3 rate measured on one
@@ -117,6 +121,14 @@ class SearchConfig:
             ``"same"`` (``n_final``, as the paper) or ``"equal"`` (the env steps of the
             whole search, every candidate as trained, plus ``n_final``: LESR against TD3
             at equal compute).
+        schedule: how an iteration's candidates train: ``"full"`` (each its
+            ``n_small`` steps, as the paper) or ``"halving"`` (successive halving: all
+            train to the first rung, the best ``1/eta`` by score continue, from their
+            own checkpoints, to the next rung, ..., the last rung's at ``n_small``;
+            rungs at ``n_small / eta**k``).
+        eta: the halving factor of ``"halving"``: ``1/eta`` of a rung's candidates
+            continue (at least one), rungs ``eta`` times apart.
+        rungs: the number of rungs of ``"halving"`` (1 trains every candidate fully).
         llm: LLM spec (``anthropic``, ``offline``, ``replay:PATH``, ``openai``);
             ``None`` picks the default (anthropic when a key is set, else offline).
         llm_options: keywords for ``make_llm`` (``model``, ``base_url``,
@@ -169,6 +181,9 @@ class SearchConfig:
     mode: CandidateMode = "lesr"
     final_mode: CandidateMode | None = None
     final_budget: FinalBudget = "same"
+    schedule: Schedule = "full"
+    eta: int = 2
+    rungs: int = 3
     llm: str | None = None
     llm_options: dict[str, Any] = field(default_factory=dict)
     executor: ExecutorName = "local"
@@ -196,6 +211,7 @@ class SearchConfig:
             ("mode", self.mode, CANDIDATE_MODES),
             ("executor", self.executor, EXECUTORS),
             ("final_budget", self.final_budget, FINAL_BUDGETS),
+            ("schedule", self.schedule, SCHEDULES),
         ):
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is not one of {', '.join(allowed)}")
@@ -211,6 +227,14 @@ class SearchConfig:
             value = getattr(self, name)
             if not isinstance(value, int | float) or not value > 0:
                 raise ValueError(f"{name} must be a number > 0, got {value!r}")
+        for name, low in (("eta", 2), ("rungs", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+        if self.schedule == "halving":
+            from lesr_torchrl.search.racing import rung_budgets
+
+            rung_budgets(self.n_small, self.eta, self.rungs)  # ValueError if too fine
         if self.max_retries_per_slot < 0:
             raise ValueError("max_retries_per_slot must be >= 0")
         if self.max_workers is not None and self.max_workers < 1:

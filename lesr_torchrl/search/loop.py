@@ -52,6 +52,7 @@ from lesr_torchrl.search.config import (
 from lesr_torchrl.search.feedback import MONITOR_MODE, improvement, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
+from lesr_torchrl.search.racing import run_race, rung_budgets
 
 __all__ = ["resume", "run_search"]
 
@@ -262,7 +263,13 @@ class _Search:
                     view.stage(f"iteration {it + 1}/{self.I}: feedback analysis")
                     suggestion = self._analysis(it, candidates)
                     codes = [
-                        {"code": c.code, "score": c.score, "status": c.status}
+                        {
+                            "code": c.code,
+                            "score": c.score,
+                            "status": c.status,
+                            "steps": c.steps,
+                            "budget": c.budget,
+                        }
                         for c in candidates
                         if c.code
                     ]
@@ -417,20 +424,30 @@ class _Search:
         )
 
     def _run_jobs(self, jobs: dict[str, tuple[Path, TrainJob]], view: ProgressView) -> None:
-        """Train every job whose result.json is missing; write each as it ends."""
-        todo = [(key, d, job) for key, (d, job) in jobs.items() if not (d / rundir.RESULT).exists()]
+        """Train every job whose result.json is missing (or, for a rung of a race, has
+        not reached the rung's ``stop_at``); write each as it ends."""
+        todo = [(key, d, job) for key, (d, job) in jobs.items() if not _trained(d, job)]
         if not todo:
             return
         keys = [key for key, _, _ in todo]
         for key, _, job in todo:
-            rundir.append_event(self.run_dir, {"event": "train_start", "key": key})
-            view.add(key, int(job.config.get("steps", 0)))
+            event = {"event": "train_start", "key": key}
+            if job.stop_at is not None:
+                event["stop_at"] = job.stop_at
+            rundir.append_event(self.run_dir, event)
+            view.add(key, int(job.stop_at or job.config.get("steps", 0)))
 
-        curves: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(todo))}
+        # The curve a worker reported, kept should it die: a continued training's
+        # starts with the curve of its rungs before.
+        curves: dict[int, list[tuple[int, float]]] = {
+            i: _prior_curve(d, job) for i, (_, d, job) in enumerate(todo)
+        }
 
         def on_progress(index: int, info: dict[str, Any]) -> None:
             if "eval" in info:  # kept as the curve of a worker that dies later
-                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+                point = (int(info["eval"][0]), float(info["eval"][1]))
+                if point not in curves[index]:
+                    curves[index].append(point)
                 return
             view.update(keys[index], info)
 
@@ -475,7 +492,17 @@ class _Search:
                 )
                 d = rundir.candidate_dir(self.run_dir, it, slot.sample)
                 jobs[rundir.candidate_key(it, slot.sample)] = (d, job)
-        self._run_jobs(jobs, view)
+        if self.config.schedule == "halving" and jobs:
+            cfg = self.config
+            run_race(
+                rundir.iteration_dir(self.run_dir, it),
+                jobs,
+                rung_budgets(cfg.n_small, cfg.eta, cfg.rungs),
+                cfg.eta,
+                lambda rung_jobs: self._run_jobs(rung_jobs, view),
+            )
+        else:
+            self._run_jobs(jobs, view)
         return [self._candidate_record(it, slot) for slot in slots]
 
     def _candidate_record(self, it: int, slot: _Slot) -> CandidateRecord:
@@ -485,6 +512,7 @@ class _Search:
             sample=slot.sample,
             error=slot.reasons[-1] if slot.reasons else "",
             source_dim=self.task.source_dim,
+            budget=self.config.n_small,
         )
         if slot.done:
             checked = slot.verdict.checked
@@ -503,6 +531,7 @@ class _Search:
                 spectral_norm=result.spectral_norm,
                 episode_stats=result.episode_stats,
                 components=result.episode_stats.get("reward_components", {}),
+                steps=int(result.steps),
             )
         if slot.answers:
             from lesr_torchrl.codegen import extract_code
@@ -524,6 +553,10 @@ class _Search:
                 {"found": False, "reason": "no candidate trained successfully"},
             )
             return None
+        # Scores compare at equal training only: a race's stopped candidates (scored
+        # part way) do not compete with the candidates trained to n_small.
+        full = [c for c in ok if c.steps >= self.config.n_small]
+        ok = full or ok
         # Highest score; the earliest candidate wins a tie.
         best = max(ok, key=lambda c: (c.score, -c.iteration, -c.sample))
         d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
@@ -617,3 +650,23 @@ class _Search:
                 improvement(ours["mean"], baseline["mean"], metric) if ours else float("nan")
             ),
         }
+
+
+def _trained(d: Path, job: TrainJob) -> bool:
+    """``job``'s result is on disk: its result.json exists and, for a rung of a race,
+    reached the rung (or the candidate stopped unsound)."""
+    path = d / rundir.RESULT
+    if not path.exists():
+        return False
+    if job.stop_at is None:
+        return True
+    result = rundir.read_json(path)
+    return result.get("status") != "ok" or int(result.get("steps") or 0) >= job.stop_at
+
+
+def _prior_curve(d: Path, job: TrainJob) -> list[tuple[int, float]]:
+    """The curve a continued training starts from (its result before this rung)."""
+    path = d / rundir.RESULT
+    if job.checkpoint is None or not path.exists() or not Path(job.checkpoint).exists():
+        return []
+    return [(int(s), float(v)) for s, v in rundir.read_json(path).get("eval_curve", [])]
