@@ -458,13 +458,14 @@ class RayExecutor:
             num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_retries=0
         )
         refs: dict[Any, tuple[int, float, float | None]] = {}
-        for index, kwargs in enumerate(kwargs_list):
-            limit = self.timeout_s if timeouts is None else timeouts[index]
-            ref = remote.remote(fn, dict(kwargs), self.torch_threads)
-            refs[ref] = (index, time.monotonic(), limit)
-            if on_progress is not None:
-                on_progress(index, {"event": "submitted"})
         try:
+            # Inside the try: an interruption while submitting cancels what was sent.
+            for index, kwargs in enumerate(kwargs_list):
+                limit = self.timeout_s if timeouts is None else timeouts[index]
+                ref = remote.remote(fn, dict(kwargs), self.torch_threads)
+                refs[ref] = (index, time.monotonic(), limit)
+                if on_progress is not None:
+                    on_progress(index, {"event": "submitted"})
             while refs:
                 ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
                 for ref in ready:

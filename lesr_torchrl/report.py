@@ -67,7 +67,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
     config = _read(run_dir / rundir.CONFIG)
     if config is None:
         raise FileNotFoundError(f"{run_dir} holds no run (no {rundir.CONFIG})")
-    iterations = []
+    iterations, races = [], []
     for it_dir in rundir.iteration_dirs(run_dir):
         cands = []
         for c_dir in rundir.candidate_dirs(it_dir):
@@ -103,9 +103,11 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
                     ),
                     source_dim=src,
                     eval_curve=result.get("eval_curve") or [],
+                    steps=result.get("steps"),
                 )
             cands.append(cand)
         iterations.append(cands)
+        races.append(_read(it_dir / rundir.RACE))
     best_dir = rundir.best_dir(run_dir)
     best = _read(best_dir / rundir.SUMMARY)
     if best is not None and (best_dir / rundir.CODE).exists():
@@ -128,6 +130,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
     return {
         "config": config,
         "iterations": iterations,
+        "races": races,
         "best": best,
         "final": final,
         "final_curves": curves,
@@ -281,6 +284,15 @@ def _cost_line(final: dict[str, Any], name: str) -> str:
     )
 
 
+def _schedule(cfg: dict[str, Any], races: list[dict[str, Any] | None]) -> str:
+    if cfg.get("schedule", "full") != "halving":
+        return "full (every candidate N_small steps)"
+    budgets = next((r["budgets"] for r in races if r and r.get("budgets")), None)
+    if not budgets:
+        return f"halving (eta {cfg.get('eta')}, {cfg.get('rungs')} rungs)"
+    return f"halving (eta {cfg.get('eta')}; rungs end at {', '.join(f'{b:,}' for b in budgets)})"
+
+
 def _markdown(info: dict[str, Any], plots: list[str]) -> str:
     cfg = info["config"]
     method = cfg.get("method", "lesr")
@@ -316,6 +328,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
         f"| mode | {cfg.get('mode')} |",
         f"| intrinsic weight w | {cfg.get('intrinsic_weight') or 'task default'} |",
         f"| executor | {cfg.get('executor')} |",
+        f"| schedule | {_schedule(cfg, info.get('races', []))} |",
         "",
         "## Iterations",
         "",
@@ -325,8 +338,9 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
         lines += [
             f"### Iteration {it}",
             "",
-            "| candidate | status | score | features | worst Lipschitz dim | best Lipschitz dim |",
-            "|---|---|---|---|---|---|",
+            "| candidate | status | score | features | worst Lipschitz dim | best Lipschitz dim "
+            "| steps |",
+            "|---|---|---|---|---|---|---|",
         ]
         for c in cands:
             worst, smooth = _lipschitz_extremes(c)
@@ -337,9 +351,21 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
                 else ""
             )
             feats = "" if c.get("n_features") is None else str(c["n_features"])
+            steps = "" if c.get("steps") is None else f"{int(c['steps']):,}"
             lines.append(
                 f"| {c['sample']}{mark} | {c['status']} | {_num(c['score'])} | {feats} | "
-                f"{worst} | {smooth} |"
+                f"{worst} | {smooth} | {steps} |"
+            )
+        race = info.get("races", [None] * (it + 1))[it]
+        if race:
+            rungs = "; ".join(
+                f"to step {r['budget']:,}: {len(r['entered'])} trained, "
+                + (f"{len(r['continued'])} continued" if r["continued"] else "done")
+                for r in race.get("rungs", [])
+            )
+            lines.append(
+                f"\nRaced (successive halving, eta {race.get('eta')}): {rungs}. A candidate "
+                "stopped short of N_small is scored at its last step."
             )
         failed = [c for c in cands if c["status"] not in ("ok", "not trained") and c["error"]]
         for c in failed:

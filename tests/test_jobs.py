@@ -31,9 +31,20 @@ def test_train_job_round_trips_through_json():
         checked=_CHECKED,
         task_files=("tasks.toml",),
         reward_components=True,
+        stop_at=50,
+        checkpoint="iter_0/cand_0/checkpoint.pt",
     )
     d = json.loads(json.dumps(job.to_dict()))
-    assert sorted(d) == ["checked", "config", "reward_components", "task", "task_def", "task_files"]
+    assert sorted(d) == [
+        "checked",
+        "checkpoint",
+        "config",
+        "reward_components",
+        "stop_at",
+        "task",
+        "task_def",
+        "task_files",
+    ]
     assert TrainJob.from_dict(d) == job
     # The form `lesr train` and the benchmarks build: keys may be missing.
     assert TrainJob.from_dict({"task": "Swimmer-v5", "checked": None}) == TrainJob("Swimmer-v5")
@@ -65,8 +76,8 @@ def test_candidate_record_dict_has_the_search_keys():
     invalid = CandidateRecord(iteration=1, sample=0, source_dim=8, error="no code block")
     assert list(invalid.to_dict()) == [
         "iteration", "sample", "code", "score", "status", "error", "lipschitz",
-        "lipschitz_names", "source_dim", "n_features", "spectral_norm",
+        "lipschitz_names", "source_dim", "n_features", "spectral_norm", "steps", "budget",
     ]  # fmt: skip
     trained = CandidateRecord(iteration=0, sample=1, status="ok", episode_stats={}, components={})
-    assert list(trained.to_dict())[-2:] == ["episode_stats", "components"]
+    assert list(trained.to_dict())[-4:] == ["episode_stats", "components", "steps", "budget"]
     assert CandidateRecord.from_dict(trained.to_dict()) == trained

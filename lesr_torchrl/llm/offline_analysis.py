@@ -66,12 +66,15 @@ def read_feedback(feedback: list[dict[str, Any]] | None) -> FeedbackView | None:
         return None
     sums: dict[str, list[float]] = defaultdict(list)
     source: dict[str, list[float]] = defaultdict(list)
-    best, best_score = None, None
+    best, best_rank = None, None
     for k, cand in enumerate(feedback):
         status = cand.get("status", "ok")
         score = finite(cand.get("score"))
-        if status == "ok" and score is not None and (best_score is None or score > best_score):
-            best, best_score = k, score
+        # A race's stopped candidates were judged worse at their rung: the one
+        # trained furthest ranks first, then the score.
+        rank = (_reach(cand), score)
+        if status == "ok" and score is not None and (best_rank is None or rank > best_rank):
+            best, best_rank = k, rank
         lip = cand.get("lipschitz")
         if lip is None:
             continue
@@ -100,7 +103,14 @@ def read_feedback(feedback: list[dict[str, Any]] | None) -> FeedbackView | None:
         kept = [n for n in candidate_features(feedback[best]) if n not in dropped]
     src = sorted(((n, float(np.mean(v))) for n, v in source.items()), key=lambda t: -t[1])
     signal = "lipschitz" if constants else "score"
+    best_score = None if best_rank is None else best_rank[1]
     return FeedbackView(best, best_score, kept, dropped, constants, src[:3], signal)
+
+
+def _reach(cand: dict[str, Any]) -> int:
+    """How far a candidate trained (its ``steps``; 0 when not told)."""
+    steps = cand.get("steps")
+    return int(steps) if isinstance(steps, int | float) and finite(steps) is not None else 0
 
 
 def _spectral_view(feedback: list[dict[str, Any]]) -> FeedbackView | None:
@@ -115,7 +125,7 @@ def _spectral_view(feedback: list[dict[str, Any]]) -> FeedbackView | None:
     if not bounds:
         return None
     # the better-scoring half (at least one), then the smoothest critic among them
-    by_score = sorted(bounds, key=lambda k: -float(feedback[k]["score"]))
+    by_score = sorted(bounds, key=lambda k: (-_reach(feedback[k]), -float(feedback[k]["score"])))
     good = by_score[: max(1, (len(by_score) + 1) // 2)]
     base = min(good, key=lambda k: (bounds[k], k))
     roughest = max(bounds, key=lambda k: (bounds[k], -k))

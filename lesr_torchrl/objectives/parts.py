@@ -10,6 +10,7 @@ what their builders return, wrapped here, so the loop has no per-algorithm branc
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 from collections.abc import Callable
@@ -114,8 +115,13 @@ class Learner:
                 f"{sorted(mine)}"
             )
         for name, value in state.items():
+            part = getattr(self.parts, name)
+            if isinstance(part, torch.optim.Optimizer):
+                # An optimizer adopts the state's tensors as they are: copied, so that
+                # two learners loaded from one state do not share their moments.
+                value = copy.deepcopy(value)
             try:
-                getattr(self.parts, name).load_state_dict(value)
+                part.load_state_dict(value)
             except (RuntimeError, ValueError, KeyError) as err:
                 first = str(err).strip().splitlines()[0]
                 raise ValueError(f"the saved {name} does not fit this learner: {first}") from None
@@ -124,7 +130,6 @@ class Learner:
         """Spectral-norm bound of the (first) critic, from the weights the loss trained
         (TD3 / SAC: Q1 of the stacked twin critics; PPO: the state-value network); nan
         (logged) when it cannot be computed."""
-        import copy
         import traceback
 
         from lesr_torchrl.monitor import spectral_norm_bound
