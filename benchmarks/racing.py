@@ -17,8 +17,10 @@ above it (``halving_not_below_full``), and how often both select the same pair
 
     python benchmarks/racing.py --json benchmarks/results/racing.json
 
-(``--quick``: n_small 600, n_final 1,500 and smaller evaluations, both tasks, 3 search
-seeds.) The headline (``search_steps_ratio``) is printed last.
+Full: n_small 2,000 (rungs at 500, 1,000, 2,000), n_final 5,000 on final seed 0, 5
+evaluation episodes; ``--quick``: n_small 600, n_final 1,500, 3 evaluation episodes;
+both tasks and 3 search seeds either way (about 35 and 15 minutes on 2 cores). The
+headline (``search_steps_ratio``) is printed last.
 """
 
 from __future__ import annotations
@@ -85,8 +87,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--search-seeds", nargs="+", type=int, default=None, help="default: 0 1 2")
     p.add_argument("--samples", type=int, default=None, help="K (default 6)")
     p.add_argument("--iterations", type=int, default=None, help="I (default 2)")
-    p.add_argument("--n-small", type=int, default=None, help="quick: 600, full: 3000")
-    p.add_argument("--n-final", type=int, default=None, help="quick: 1500, full: 10000")
+    p.add_argument("--n-small", type=int, default=None, help="quick: 600, full: 2000")
+    p.add_argument("--n-final", type=int, default=None, help="quick: 1500, full: 5000")
     p.add_argument("--final-seeds", nargs="+", type=int, default=None, help="default: 0")
     p.add_argument("--eta", type=int, default=None, help="halving factor (default 2)")
     p.add_argument("--rungs", type=int, default=None, help="rungs (default 3)")
@@ -97,8 +99,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     tasks = list(given(args.tasks, list(TASKS)))
     seeds = list(given(args.search_seeds, [0, 1, 2]))
-    n_small = given(args.n_small, 600 if args.quick else 3000)
-    n_final = given(args.n_final, 1500 if args.quick else 10_000)
+    n_small = given(args.n_small, 600 if args.quick else 2000)
+    n_final = given(args.n_final, 1500 if args.quick else 5000)
     eta, rungs = given(args.eta, 2), given(args.rungs, 3)
     workers = given(args.workers, os.cpu_count() or 1)
     at_least(p, [("--samples", given(args.samples, 6), 1), ("--iterations", given(args.iterations, 2), 1),

@@ -4,7 +4,7 @@ writes when it stops at ``stop_at`` and reads back to continue the same training
 A checkpoint holds plain values only (tensors, numbers, strings, lists, dicts): the
 learner's networks and optimizers, the replay buffer, the random generators, the
 Lipschitz monitor and the run's bookkeeping. It is written whole or not at all
-(:func:`lesr_torchrl.rundir.write_bytes`) and read with ``torch.load(...,
+(:func:`lesr_torchrl.rundir.write_with`) and read with ``torch.load(...,
 weights_only=True)``, so reading one cannot run code. A low module: it imports
 nothing of the trainer or the search.
 
@@ -87,11 +87,9 @@ def save_checkpoint(path: str | os.PathLike[str], state: dict[str, Any]) -> Path
     """Write ``state`` (plain values and tensors) to ``path`` atomically."""
     import torch
 
-    from lesr_torchrl.rundir import write_bytes
+    from lesr_torchrl.rundir import write_with
 
-    buffer = io.BytesIO()
-    torch.save({**state, "format": FORMAT}, buffer)
-    return write_bytes(path, buffer.getvalue())
+    return write_with(path, lambda f: torch.save({**state, "format": FORMAT}, f))
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:

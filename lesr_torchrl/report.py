@@ -495,12 +495,12 @@ def _plots(run_dir: Path, info: dict[str, Any]) -> list[str]:
         plt.close(fig)
         written.append("lipschitz_best.png")
     per_it = []
+    n_small = int(info["config"].get("n_small") or 0)
     for cands in info["iterations"]:
-        scores = [
-            float(c["score"])
-            for c in cands
-            if c["status"] == "ok" and math.isfinite(float(c["score"]))
-        ]
+        ok = [c for c in cands if c["status"] == "ok" and math.isfinite(float(c["score"]))]
+        # A race's stopped candidates were scored part way: the full-budget ones count.
+        full = [c for c in ok if int(c.get("steps") or n_small) >= n_small]
+        scores = [float(c["score"]) for c in full or ok]
         per_it.append(max(scores) if scores else float("nan"))
     if any(math.isfinite(s) for s in per_it):
         running, so_far = [], -math.inf

@@ -34,9 +34,9 @@ import dataclasses
 import datetime as _dt
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from lesr_torchrl.results import CandidateResult
 
@@ -194,15 +194,24 @@ def write_text(path: str | os.PathLike[str], text: str) -> Path:
 
 
 def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    """:func:`write_text` of bytes (a checkpoint)."""
+    """:func:`write_text` of bytes."""
+    return write_with(path, lambda f: f.write(data))
+
+
+def write_with(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any]) -> Path:
+    """Whole or not at all, what ``write(file)`` writes to a binary file (a checkpoint
+    streamed by ``torch.save``, with no copy of it in memory)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -1,5 +1,5 @@
 """The speed benchmarks run end to end on tiny budgets and write the figures their
-issue names (transform_overhead.py, search_scaling.py)."""
+issue names (transform_overhead.py, search_scaling.py, racing.py)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import racing  # noqa: E402
 import search_scaling  # noqa: E402
 import transform_overhead  # noqa: E402
 
@@ -47,3 +48,45 @@ def test_search_scaling_writes_its_figures(tmp_path: Path, capsys):
     )
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("speedup_per_core") and f"{data['speedup_per_core']:.3f}" in last
+
+
+def test_racing_counts_both_schedules(tmp_path: Path, capsys):
+    path = tmp_path / "r.json"
+    args = ["--tasks", "Hopper-v5", "--search-seeds", "0", "1", "--samples", "2",
+            "--iterations", "1", "--n-small", "60", "--n-final", "40", "--workers", "2",
+            "--out", str(tmp_path / "runs"), "--json", str(path)]  # fmt: skip
+    out = racing.main(args)
+    data = json.loads(path.read_text())
+    assert data == json.loads(json.dumps(out))
+    assert data["settings"]["budgets"] == [15, 30, 60]
+    hop = data["per_task"]["Hopper-v5"]
+    # K=2: the full schedule trains 2 x 60; halving 2 x 15, then one on to 30 and 60.
+    assert hop["full_search_steps"] == [120, 120] and hop["halving_search_steps"] == [75, 75]
+    assert data["search_steps_ratio"] == pytest.approx(75 / 120)
+    assert len(hop["full_scores"]) == len(hop["halving_scores"]) == 2
+    assert hop["full_spread"] == [min(hop["full_scores"]), max(hop["full_scores"])]
+    assert hop["halving_not_below_full"] == (hop["halving_mean"] >= min(hop["full_scores"]))
+    # Each score is the search's own final table.
+    for schedule in ("full", "halving"):
+        for run_dir, score in zip(
+            hop["run_dirs"][schedule], hop[f"{schedule}_scores"], strict=True
+        ):
+            final = json.loads((Path(run_dir) / "final" / "summary.json").read_text())
+            assert final["best"]["mean"] == score and final["search_steps"] in (75, 120)
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("search_steps_ratio") and "0.625" in last
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--search-seeds", "0"], "at least 2 seeds"),
+        (["--eta", "1"], "--eta must be >= 2"),
+        (["--tasks", "Hoper-v5"], "Hoper-v5"),
+        (["--n-small", "2"], "larger --n-small"),
+    ],
+)
+def test_racing_refuses_bad_flags(argv, message, capsys):
+    with pytest.raises(SystemExit) as err:
+        racing.main(argv)
+    assert err.value.code == 2 and message in capsys.readouterr().err

@@ -94,9 +94,9 @@ def test_search_steps_of_the_schedule_brute_force():
 def test_config_and_flags_refuse_bad_values():
     for bad, match in (
         ({"schedule": "halve"}, "schedule='halve' is not one of full, halving"),
-        ({"eta": 1}, "eta must be a whole number >= 2"),
-        ({"eta": 2.5}, "eta must be a whole number >= 2"),
-        ({"rungs": 0}, "rungs must be a whole number >= 1"),
+        ({"eta": 1}, "eta \\(--eta\\) must be a whole number >= 2"),
+        ({"eta": 2.5}, "eta \\(--eta\\) must be a whole number >= 2"),
+        ({"rungs": 0}, "rungs \\(--rungs\\) must be a whole number >= 1"),
         ({"schedule": "halving", "n_small": 2}, "larger --n-small"),
     ):
         with pytest.raises(ValueError, match=match):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 from dataclasses import dataclass, field
@@ -19,6 +20,8 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from lesr_torchrl import rundir
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "CANDIDATE_MODES",
@@ -230,7 +233,9 @@ class SearchConfig:
         for name, low in (("eta", 2), ("rungs", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+                raise ValueError(
+                    f"{name} (--{name}) must be a whole number >= {low}, got {value!r}"
+                )
         if self.schedule == "halving":
             from lesr_torchrl.search.racing import rung_budgets
 
@@ -365,7 +370,7 @@ def validate(config: SearchConfig) -> None:
 
     for path in config.task_files:
         load_task_file(path, overwrite=True)
-    get_task(config.task)  # KeyError listing the known ids
+    task = get_task(config.task)  # KeyError listing the known ids
     fields = train_config_fields()
     for key in config.train_overrides:
         if key not in fields:
@@ -381,9 +386,28 @@ def validate(config: SearchConfig) -> None:
                 "--feedback)"
             )
     try:
-        TrainConfig(**config.train_overrides)
+        train_config = TrainConfig(**config.train_overrides)
     except ValueError as err:
         raise ValueError(str(err).replace("TrainConfig.", "--train-set ")) from None
+    if config.schedule == "halving":
+        from lesr_torchrl.search.racing import rung_budgets
+
+        first = rung_budgets(config.n_small, config.eta, config.rungs)[0]
+        resolved = dataclasses.replace(train_config, algo=config.algo).resolved(task)
+        if first <= (resolved.random_steps or 0):
+            _log.warning(
+                "--schedule halving: the first rung ends at step %d, inside the %d random "
+                "steps before learning: it ranks untrained policies (raise --n-small, or "
+                "lower random_steps with --train-set)",
+                first,
+                resolved.random_steps,
+            )
+        if config.executor == "ray" and config.ray_address not in (None, "local"):
+            _log.warning(
+                "--schedule halving on the Ray cluster %s: each candidate's checkpoint is a "
+                "file in the run directory, which every Ray worker must see (shared storage)",
+                config.ray_address,
+            )
     if config.executor == "ray":
         import importlib.util
 
