@@ -272,15 +272,15 @@ def _cost_line(final: dict[str, Any], name: str) -> str:
     baseline = int(final.get("baseline_steps") or n_final)
     total = search + n_final
     if final.get("final_budget") == "equal":
-        budget = f"the TD3 baseline trained {baseline} steps per seed: equal compute"
+        budget = f"the TD3 baseline trained {baseline:,} steps per seed: equal compute"
     else:
         budget = (
-            f"the TD3 baseline trained {baseline} steps per seed, the final run's own steps "
+            f"the TD3 baseline trained {baseline:,} steps per seed, the final run's own steps "
             "(`--final-budget equal` trains it for the search and the final run together)"
         )
     return (
-        f"Env steps spent: the search {search} (every candidate, as trained) + the final "
-        f"run {n_final} per seed = {total} for {name}'s result; {budget}."
+        f"Env steps spent: the search {search:,} (every candidate, as trained) + the final "
+        f"run {n_final:,} per seed = {total:,} for {name}'s result; {budget}."
     )
 
 
@@ -342,6 +342,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             "| steps |",
             "|---|---|---|---|---|---|---|",
         ]
+        race = info.get("races", [None] * (it + 1))[it]
         for c in cands:
             worst, smooth = _lipschitz_extremes(c)
             mark = (
@@ -352,11 +353,12 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             )
             feats = "" if c.get("n_features") is None else str(c["n_features"])
             steps = "" if c.get("steps") is None else f"{int(c['steps']):,}"
+            if race and c["status"] == "ok" and int(c.get("steps") or 0) < int(cfg["n_small"]):
+                steps += " (stopped by the race)"
             lines.append(
                 f"| {c['sample']}{mark} | {c['status']} | {_num(c['score'])} | {feats} | "
                 f"{worst} | {smooth} | {steps} |"
             )
-        race = info.get("races", [None] * (it + 1))[it]
         if race:
             rungs = "; ".join(
                 f"to step {r['budget']:,}: {len(r['entered'])} trained, "

@@ -273,6 +273,8 @@ def test_race_trains_exactly_the_rung_budgets(race_run: Path):
     assert "halving (eta 2; rungs end at 50, 100, 200)" in report
     assert "Env steps spent: the search 800" in report
     assert "to step 50: 4 trained, 2 continued" in report
+    assert report.count("| 50 (stopped by the race) |") == 4  # two per iteration
+    assert report.count("| 100 (stopped by the race) |") == 2
 
 
 def test_race_continues_its_candidates(race_run: Path):

@@ -392,7 +392,7 @@ def test_report_states_the_search_and_final_env_steps(smoke_run: Path):
     baseline = _json(rundir.final_run_dir(smoke_run, "baseline", 0) / rundir.RESULT)
     assert baseline["steps"] == 150
     report = (smoke_run / "report.md").read_text()
-    assert f"Env steps spent: the search {search} (every candidate, as trained)" in report
+    assert f"Env steps spent: the search {search:,} (every candidate, as trained)" in report
     assert f"+ the final run 150 per seed = {search + 150}" in report
     assert "`--final-budget equal`" in report
 
@@ -410,7 +410,7 @@ def test_final_budget_equal_trains_the_baseline_for_the_whole_compute(tmp_path: 
     assert baseline["steps"] == search + 150 and best["steps"] == 150
     report = (run_dir / "report.md").read_text()
     assert f"the baseline {search + 150} (equal compute)" in report
-    assert f"trained {search + 150} steps per seed: equal compute" in report
+    assert f"trained {search + 150:,} steps per seed: equal compute" in report
 
 
 def test_final_budget_is_checked():

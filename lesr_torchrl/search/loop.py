@@ -253,9 +253,8 @@ class _Search:
                 prompt = self._prompt(it, history, everything)
                 view.stage(f"iteration {it + 1}/{self.I}: asking the LLM for {self.K} answers")
                 slots = self._propose(it, prompt, everything)
-                view.stage(
-                    f"iteration {it + 1}/{self.I}: training {self._n_valid(slots)} candidates"
-                )
+                verb = "racing" if self.config.schedule == "halving" else "training"
+                view.stage(f"iteration {it + 1}/{self.I}: {verb} {self._n_valid(slots)} candidates")
                 candidates = self._train_iteration(it, slots, view)
                 everything.extend(candidates)
                 # The last iteration's analysis would feed no prompt: not asked.
@@ -494,13 +493,16 @@ class _Search:
                 jobs[rundir.candidate_key(it, slot.sample)] = (d, job)
         if self.config.schedule == "halving" and jobs:
             cfg = self.config
-            run_race(
-                rundir.iteration_dir(self.run_dir, it),
-                jobs,
-                rung_budgets(cfg.n_small, cfg.eta, cfg.rungs),
-                cfg.eta,
-                lambda rung_jobs: self._run_jobs(rung_jobs, view),
-            )
+            budgets = rung_budgets(cfg.n_small, cfg.eta, cfg.rungs)
+
+            def train_rung(rung_jobs: dict[str, tuple[Path, TrainJob]], r: int) -> None:
+                view.stage(
+                    f"iteration {it + 1}/{self.I}: rung {r + 1}/{len(budgets)}, "
+                    f"{len(rung_jobs)} candidates to step {budgets[r]:,}"
+                )
+                self._run_jobs(rung_jobs, view)
+
+            run_race(rundir.iteration_dir(self.run_dir, it), jobs, budgets, cfg.eta, train_rung)
         else:
             self._run_jobs(jobs, view)
         return [self._candidate_record(it, slot) for slot in slots]

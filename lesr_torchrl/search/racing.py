@@ -76,13 +76,14 @@ def run_race(
     entrants: Jobs,
     budgets: list[int],
     eta: int,
-    train: Callable[[Jobs], None],
+    train: Callable[[Jobs, int], None],
 ) -> dict[str, Any]:
     """Race ``entrants`` (key -> (candidate dir, its full-budget job)) over ``budgets``.
 
-    ``train`` trains jobs whose result has not reached their ``stop_at`` and writes
-    each ``result.json`` (the search's ``_run_jobs``). Returns the race record (also
-    written to ``folder / race.json``).
+    ``train(jobs, rung)`` trains the jobs of rung ``rung`` (counted from 0) whose
+    result has not reached their ``stop_at`` and writes each ``result.json`` (the
+    search's ``_run_jobs``). Returns the race record (also written to
+    ``folder / race.json``).
     """
     path = folder / rundir.RACE
     record = rundir.read_json(path, default=None)
@@ -101,7 +102,7 @@ def run_race(
                 _lost_checkpoint(d, budgets[r - 1])
                 continue
             jobs[key] = (d, dataclasses.replace(job, stop_at=budget, checkpoint=str(ckpt)))
-        train(jobs)
+        train(jobs, r)
         results = {key: _result(entrants[key][0]) for key in alive}
         scores = {
             key: res.score if res is not None and res.status == "ok" else float("nan")
