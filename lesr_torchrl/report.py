@@ -328,7 +328,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
         f"| mode | {cfg.get('mode')} |",
         f"| intrinsic weight w | {cfg.get('intrinsic_weight') or 'task default'} |",
         f"| executor | {cfg.get('executor')} |",
-        f"| schedule | {_schedule(cfg, info.get('races', []))} |",
+        f"| schedule | {_schedule(cfg, info['races'])} |",
         "",
         "## Iterations",
         "",
@@ -342,7 +342,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             "| steps |",
             "|---|---|---|---|---|---|---|",
         ]
-        race = info.get("races", [None] * (it + 1))[it]
+        race = info["races"][it]
         for c in cands:
             worst, smooth = _lipschitz_extremes(c)
             mark = (

@@ -262,6 +262,15 @@ def curve_csv(curve: Iterable[tuple[int, float]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_result(directory: str | os.PathLike[str], *, default: Any = _MISSING) -> Any:
+    """The :class:`CandidateResult` in ``directory``'s ``result.json``; ``default`` when
+    there is none (without one, FileNotFoundError)."""
+    path = Path(directory) / RESULT
+    if default is not _MISSING and not path.exists():
+        return default
+    return CandidateResult.from_json(path.read_text(encoding="utf-8"))
+
+
 def write_result(directory: str | os.PathLike[str], result: CandidateResult) -> Path:
     """Write ``curve.csv`` and ``result.json`` of one training into ``directory``
     (created if missing), each atomically; returns the path of ``result.json``."""

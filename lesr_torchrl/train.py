@@ -236,7 +236,7 @@ class _Run:
         # Continuing a training (train(checkpoint=..., stop_at=...)): see _restore.
         self.checkpoint = self.saved = None
         self.end = config.steps  # the env step this process stops at
-        self.start_frames = 0  # the env step this process started at
+        self.start_frames = 0  # the env step this process started at (set by _build)
         self.updates = 0
         self.prior_wall_s = 0.0
         self.segments: list[list[int]] = []
@@ -434,7 +434,6 @@ class _Run:
         keys = [self.key, "action"]
         next_keys = [self.key, "reward", "terminated", "done"]
         sample_fn = parts.sampler(rb, cfg.batch_size)
-        updates = self.updates
         next_eval = _next_eval(cfg.eval_every, start)
         q_sum, q_n = 0.0, 0
         for batch in collector if start < end else ():
@@ -443,9 +442,9 @@ class _Run:
             rb.extend(batch.select(*keys, *[("next", k) for k in next_keys]))
             self.frames += batch.numel()
             target_updates = max(0, self.frames - cfg.random_steps)
-            while updates < target_updates:
-                updates += 1
-                self.updates = updates
+            while self.updates < target_updates:
+                self.updates += 1
+                updates = self.updates
                 q, a, actor = parts.learn(sample_fn(), updates)
                 if not math.isfinite(q) or (actor and not math.isfinite(a)):
                     self.nonfinite_losses += 1

@@ -22,7 +22,7 @@ from lesr_torchrl.cli import build_parser
 from lesr_torchrl.commands.run import config_from_args
 from lesr_torchrl.results import CandidateResult
 from lesr_torchrl.search import SearchConfig, resume, run_search
-from lesr_torchrl.search.racing import n_continuing, race_steps, rung_budgets, survivors
+from lesr_torchrl.search.racing import n_continuing, rung_budgets, survivors
 from lesr_torchrl.train import TrainConfig, train
 
 __all__: list[str] = []
@@ -53,6 +53,14 @@ def _json(path: Path):
 
 def _events(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+
+
+def race_steps(record: dict) -> int:
+    """Env steps a race.json says were trained: each entrant's steps at its last rung."""
+    last: dict[str, int] = {}
+    for rung in record["rungs"]:
+        last.update({k: int(v) for k, v in rung["steps"].items()})
+    return sum(last.values())
 
 
 def _result(run_dir: Path, it: int, k: int) -> CandidateResult:

@@ -91,15 +91,19 @@ class Learner:
         """PPO's update on one collected batch (``lr``: this batch's learning rate)."""
         return self.parts.update(batch, lr=lr)
 
+    def _stateful(self) -> dict[str, torch.nn.Module | torch.optim.Optimizer]:
+        """The parts with a state: every module and optimizer, by field name."""
+        values = {f.name: getattr(self.parts, f.name) for f in dataclasses.fields(self.parts)}
+        return {
+            name: value
+            for name, value in values.items()
+            if isinstance(value, torch.nn.Module | torch.optim.Optimizer)
+        }
+
     def state_dict(self) -> dict[str, Any]:
         """Every network's and optimizer's state (targets, exploration noise, SAC's
         temperature, PPO's state normaliser included), by the parts' field names."""
-        out = {}
-        for f in dataclasses.fields(self.parts):
-            value = getattr(self.parts, f.name)
-            if isinstance(value, torch.nn.Module | torch.optim.Optimizer):
-                out[f.name] = value.state_dict()
-        return out
+        return {name: part.state_dict() for name, part in self._stateful().items()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output into these parts (in place: the optimizers
@@ -108,14 +112,14 @@ class Learner:
         Raises:
             ValueError: ``state`` is of other parts (another algorithm or network).
         """
-        mine = self.state_dict()
+        mine = self._stateful()
         if set(state) != set(mine):
             raise ValueError(
                 f"the saved learner has parts {sorted(state)}, this {self.algo} learner "
                 f"{sorted(mine)}"
             )
         for name, value in state.items():
-            part = getattr(self.parts, name)
+            part = mine[name]
             if isinstance(part, torch.optim.Optimizer):
                 # An optimizer adopts the state's tensors as they are: copied, so that
                 # two learners loaded from one state do not share their moments.

@@ -52,7 +52,7 @@ from lesr_torchrl.search.config import (
 from lesr_torchrl.search.feedback import MONITOR_MODE, improvement, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
-from lesr_torchrl.search.racing import run_race, rung_budgets
+from lesr_torchrl.search.racing import reached, run_race, rung_budgets
 
 __all__ = ["resume", "run_search"]
 
@@ -444,9 +444,7 @@ class _Search:
 
         def on_progress(index: int, info: dict[str, Any]) -> None:
             if "eval" in info:  # kept as the curve of a worker that dies later
-                point = (int(info["eval"][0]), float(info["eval"][1]))
-                if point not in curves[index]:
-                    curves[index].append(point)
+                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
                 return
             view.update(keys[index], info)
 
@@ -518,8 +516,7 @@ class _Search:
         )
         if slot.done:
             checked = slot.verdict.checked
-            path = rundir.candidate_dir(self.run_dir, it, slot.sample) / rundir.RESULT
-            result = CandidateResult.from_json(path.read_text(encoding="utf-8"))
+            result = rundir.read_result(rundir.candidate_dir(self.run_dir, it, slot.sample))
             return dataclasses.replace(
                 record,
                 code=checked.code,
@@ -623,8 +620,7 @@ class _Search:
         def arm(name: str) -> dict[str, Any]:
             scores, statuses = [], []
             for seed in self.config.seeds:
-                path = rundir.final_run_dir(self.run_dir, name, seed) / rundir.RESULT
-                r = CandidateResult.from_json(path.read_text(encoding="utf-8"))
+                r = rundir.read_result(rundir.final_run_dir(self.run_dir, name, seed))
                 scores.append(r.score)
                 statuses.append(r.status)
             mean, std = mean_std(scores)
@@ -657,13 +653,9 @@ class _Search:
 def _trained(d: Path, job: TrainJob) -> bool:
     """``job``'s result is on disk: its result.json exists and, for a rung of a race,
     reached the rung (or the candidate stopped unsound)."""
-    path = d / rundir.RESULT
-    if not path.exists():
-        return False
     if job.stop_at is None:
-        return True
-    result = rundir.read_json(path)
-    return result.get("status") != "ok" or int(result.get("steps") or 0) >= job.stop_at
+        return (d / rundir.RESULT).exists()
+    return reached(d, job.stop_at)
 
 
 def _prior_curve(d: Path, job: TrainJob) -> list[tuple[int, float]]:

@@ -36,7 +36,7 @@ from lesr_torchrl import rundir
 from lesr_torchrl.jobs import TrainJob
 from lesr_torchrl.results import CandidateResult
 
-__all__ = ["n_continuing", "race_steps", "rung_budgets", "run_race", "survivors"]
+__all__ = ["n_continuing", "reached", "rung_budgets", "run_race", "survivors"]
 
 Jobs = dict[str, tuple[Path, TrainJob]]
 
@@ -98,12 +98,12 @@ def run_race(
         for key in alive:
             d, job = entrants[key]
             ckpt = d / rundir.CHECKPOINT
-            if r > 0 and not _reached(d, budget) and not ckpt.exists():
+            if r > 0 and not reached(d, budget) and not ckpt.exists():
                 _lost_checkpoint(d, budgets[r - 1])
                 continue
             jobs[key] = (d, dataclasses.replace(job, stop_at=budget, checkpoint=str(ckpt)))
         train(jobs, r)
-        results = {key: _result(entrants[key][0]) for key in alive}
+        results = {key: rundir.read_result(entrants[key][0], default=None) for key in alive}
         scores = {
             key: res.score if res is not None and res.status == "ok" else float("nan")
             for key, res in results.items()
@@ -126,29 +126,16 @@ def run_race(
     return record
 
 
-def race_steps(record: dict[str, Any]) -> int:
-    """Env steps the race trained: each entrant's steps at its last rung."""
-    last: dict[str, int] = {}
-    for rung in record.get("rungs", []):
-        last.update({k: int(v) for k, v in rung["steps"].items()})
-    return sum(last.values())
-
-
-def _reached(d: Path, budget: int) -> bool:
-    res = _result(d)
+def reached(d: Path, budget: int) -> bool:
+    """The training in ``d`` has a result that reached step ``budget``, or stopped
+    unsound (it will not continue either way)."""
+    res = rundir.read_result(d, default=None)
     return res is not None and (res.status != "ok" or res.steps >= budget)
-
-
-def _result(d: Path) -> CandidateResult | None:
-    path = d / rundir.RESULT
-    if not path.exists():
-        return None
-    return CandidateResult.from_json(path.read_text(encoding="utf-8"))
 
 
 def _lost_checkpoint(d: Path, previous: int) -> None:
     """A continuing candidate without its checkpoint: recorded failed, not restarted."""
-    res = _result(d) or CandidateResult(task="", algo="", seed=0)
+    res = rundir.read_result(d, default=None) or CandidateResult(task="", algo="", seed=0)
     res.status = "failed"
     res.error = (
         f"its checkpoint ({d / rundir.CHECKPOINT}) of the rung ending at step {previous:,} "
