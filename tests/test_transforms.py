@@ -410,8 +410,9 @@ def intrinsic_reward(updated_s):
     assert td["lesr_features"][..., 1].eq(1.0).all()
     assert td["next", "intrinsic_reward"].abs().sum().item() == 0.0
     torch.testing.assert_close(td["next", "reward"], td["next", "extrinsic_reward"])
-    # 2 envs x (1 reset + 4 steps) feature rows; 2 x 4 intrinsic rewards.
-    assert nonfinite_counts(env) == {"feature_0": 10, "intrinsic_reward": 8}
+    # 2 envs x (1 reset + 4 steps) states, each revised and its intrinsic reward
+    # computed when it is observed.
+    assert nonfinite_counts(env) == {"feature_0": 10, "intrinsic_reward": 10}
 
 
 def test_exception_names_function_and_state(swimmer):

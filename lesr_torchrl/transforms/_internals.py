@@ -40,6 +40,7 @@ __all__ = [
     "fast_setter",
     "has_no_inverse",
     "internals_tested",
+    "rebuild_parent",
     "resolve_fused",
     "step_base",
     "versions",
@@ -432,3 +433,41 @@ def _done_plan(base: EnvBase, done_spec: Composite) -> list[tuple[str, tuple[int
             return None
         plan.append((key, tuple(spec.shape)))
     return plan
+
+
+def rebuild_parent(compose: Compose, final_transform: Transform) -> tuple[Any, Any]:
+    """What ``Compose._rebuild_up_to`` returns (the env a transform of ``compose``
+    sees: the env holding the chain with every transform before it), built flat.
+
+    torchrl 0.14's own rebuild fails for a ``Compose`` nested two deep or more when
+    nothing precedes it at some level (``IndexError`` from an empty ``Compose``), so
+    a ``RewardSum`` of the stock chain inside the user's ``Compose`` inside another
+    could not find its reward spec. Here the transforms before ``final_transform``
+    are gathered through the enclosing ``Compose`` objects (a sequence of transforms
+    is the same chain however it is nested) and cloned onto the base env, as torchrl
+    clones them.
+    """
+    env = compose.container
+    if env is None:
+        return None, None
+    before: list[Transform] = []
+    child: Transform = final_transform
+    holder: Any = compose
+    while isinstance(holder, Compose):
+        transforms = list(holder.transforms)
+        before[:0] = transforms[: transforms.index(child)]
+        child, ref = holder, holder.__dict__.get("_container")
+        holder = ref() if ref is not None else None
+    out = TransformedEnv(env.base_env, auto_unwrap=False)
+    for transform in _leaves(before):
+        transform = transform.clone()
+        transform.reset_parent()
+        out.append_transform(transform)
+    return out, out.transform
+
+
+def _leaves(transforms: list[Transform]) -> list[Transform]:
+    out: list[Transform] = []
+    for t in transforms:
+        out.extend(_leaves(list(t.transforms)) if isinstance(t, Compose) else [t])
+    return out

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Composite, Unbounded
+from torchrl.data import Composite
 from torchrl.envs.transforms import Compose, Transform
 
 from lesr_torchrl.transforms._internals import (
@@ -25,9 +25,11 @@ from lesr_torchrl.transforms._internals import (
     fast_getter,
     fast_setter,
     has_no_inverse,
+    internals_tested,
+    rebuild_parent,
 )
-from lesr_torchrl.transforms.reward import IntrinsicReward
-from lesr_torchrl.transforms.state import SourceState, StateRepresentation
+from lesr_torchrl.transforms.reward import IntrinsicReward, reward_shaped
+from lesr_torchrl.transforms.state import SourceState, StateRepresentation, on_states
 
 __all__ = ["LesrCompose", "LesrTransform"]
 
@@ -103,6 +105,7 @@ class LesrTransform(Transform):
         self._joint_key = representation.joint_key
         self._intrinsic_reward = reward._caller
         self._in_key = reward._in_key
+        self._state_key = reward.state_key
         self._intrinsic_weight = reward.intrinsic_weight
         self._extrinsic_weight = reward.extrinsic_weight
         self._reward_key = reward.reward_key
@@ -117,7 +120,10 @@ class LesrTransform(Transform):
         if not self._parts:
             value = get(self._obs_keys[0], None)
             if value is None:
-                value = td.get(self._obs_keys[0])  # the KeyError naming the key
+                raise KeyError(
+                    f"SourceState: no {self._obs_keys[0]!r} (the observation) in the "
+                    f"tensordict; it has {sorted(map(str, td.keys()))}"
+                )
             src = _numpy(value).astype(np.float32)
         else:
             values = []
@@ -145,46 +151,55 @@ class LesrTransform(Transform):
         source = torch.from_numpy(src)
         set_(self._source_key, source if on_cpu else source.to(device))
         if self._revise_state is None:
+            buf = src.copy()
             if self._joint_key:
-                joint = torch.from_numpy(src.copy())
+                joint = torch.from_numpy(buf)
                 set_(self._joint_key, joint if on_cpu else joint.to(device))
-            return
-        out = self._revise_state(src.astype(np.float64))
-        buf = np.empty((*src.shape[:-1], d + self._n), dtype=np.float32)
-        buf[..., :d] = src
-        buf[..., d:] = out[..., d:]
-        joint = torch.from_numpy(buf)
-        if not on_cpu:
-            joint = joint.to(device)
-        set_(self._features_key, joint.narrow(-1, d, self._n))
-        if self._joint_key:
-            set_(self._joint_key, joint)
+        else:
+            out = self._revise_state(src.astype(np.float64))
+            buf = np.empty((*src.shape[:-1], d + self._n), dtype=np.float32)
+            buf[..., :d] = src
+            buf[..., d:] = out[..., d:]
+            joint = torch.from_numpy(buf)
+            if not on_cpu:
+                joint = joint.to(device)
+            set_(self._features_key, joint.narrow(-1, d, self._n))
+            if self._joint_key:
+                set_(self._joint_key, joint)
+        if self._intrinsic_reward is not None:
+            # r_i of this state, kept with it until the step that leaves it.
+            r_i = self._intrinsic_reward(buf.astype(np.float64))
+            r_i = torch.from_numpy(np.asarray(r_i, dtype=np.float32).reshape((*src.shape[:-1], 1)))
+            set_(self._state_key, r_i if on_cpu else r_i.to(device))
 
-    def _rewards(self, tensordict: TensorDictBase, next_td: TensorDictBase, set_) -> None:
+    def _rewards(
+        self, tensordict: TensorDictBase, next_td: TensorDictBase, set_, sums: bool = True
+    ) -> None:
         reward_t = next_td.get(self._reward_key)
         get = fast_getter(tensordict)
         reward = _numpy(reward_t)
         shape = reward.shape
-        out = np.empty((3 + len(self._episode_keys), *shape), dtype=np.float32)
+        episode_keys = self._episode_keys if sums else ()
+        out = np.empty((3 + len(episode_keys), *shape), dtype=np.float32)
         # A copy: the training reward replaces the env's under its key.
         out[0] = reward
         ext, r_i = out[0], out[1]
         if self._intrinsic_reward is None:
             r_i[...] = 0.0
         else:
-            joint = get(self._in_key, None)
-            if joint is None:
+            state_r_i = get(self._state_key, None)
+            if state_r_i is None:
                 raise KeyError(
-                    f"IntrinsicReward: the input tensordict has no {self._in_key!r} (the "
-                    f"state the action was taken in); step with the tensordict returned by "
-                    f"reset() or by the previous step."
+                    f"IntrinsicReward: the input tensordict has no {self._state_key!r} (the "
+                    f"intrinsic reward of the state the action was taken in); step with the "
+                    f"tensordict returned by reset() or by the previous step."
                 )
-            r_i[...] = self._intrinsic_reward(_numpy(joint).astype(np.float64)).reshape(shape)
+            r_i[...] = _numpy(state_r_i).reshape(shape)
         if self._extrinsic_weight == 1.0:
             out[2] = ext + self._intrinsic_weight * r_i
         else:
             out[2] = self._extrinsic_weight * ext + self._intrinsic_weight * r_i
-        for k, (key, value) in enumerate(zip(self._episode_keys, (ext, r_i), strict=False)):
+        for k, (key, value) in enumerate(zip(episode_keys, (ext, r_i), strict=False)):
             previous = get(key, None)
             if previous is None:
                 out[3 + k] = value
@@ -197,7 +212,7 @@ class LesrTransform(Transform):
         values = values.unbind(0)
         for key, value in zip(self._reward_keys, values, strict=False):
             set_(key, value)
-        for key, value in zip(self._episode_keys, values[3:], strict=True):
+        for key, value in zip(episode_keys, values[3:], strict=True):
             set_(key, value)
 
     # -- Transform API ---------------------------------------------------------------
@@ -212,46 +227,57 @@ class LesrTransform(Transform):
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Applies the chain to a transition tensordict (root = s_t, ``"next"`` = r)."""
-        self._observe(tensordict, tensordict.set)
-        self._rewards(tensordict, tensordict.get("next"), tensordict.get("next").set)
+        """Applies the chain to a transition tensordict (a replay buffer's sample, a
+        module's input): the states of the root (``s_t``) and of ``"next"``
+        (``s_t+1``), each where it holds the observation, then the rewards of
+        ``"next"`` (no episode sums: a sampled transition does not carry its episode)."""
+        tensordict = on_states(tensordict, self._obs_keys, lambda td: self._observe(td, td.set))
+        next_td = tensordict.get("next", None)
+        if next_td is not None and self._reward_key in next_td.keys():
+            self._rewards(tensordict, next_td, next_td.set, sums=False)
         return tensordict
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         self._observe(tensordict_reset, fast_setter(tensordict_reset))
-        return self.reward._reset(tensordict, tensordict_reset)
+        return self.reward.reset_sums(tensordict, tensordict_reset, owner=self)
+
+    # -- specs (never through self.parent: see reward_shaped) -------------------------
+    def transform_output_spec(self, output_spec: Composite) -> Composite:
+        output_spec = output_spec.clone()
+        rewards = output_spec["full_reward_spec"]
+        batch = output_spec.shape
+        observation_spec = self.source.transform_observation_spec(
+            output_spec["full_observation_spec"]
+        )
+        observation_spec = self.representation.transform_observation_spec(observation_spec)
+        like = reward_shaped(self, self._reward_key, batch, rewards[self._reward_key], batch)
+        observation_spec.update(self.reward._state_specs(batch, like))
+        output_spec["full_observation_spec"] = observation_spec
+        output_spec["full_reward_spec"] = self.reward.transform_reward_spec(rewards)
+        return output_spec
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         observation_spec = self.source.transform_observation_spec(observation_spec)
         observation_spec = self.representation.transform_observation_spec(observation_spec)
-        if self._episode_keys:
-            observation_spec.update(self._episode_spec())
+        batch = observation_spec.shape
+        like = reward_shaped(self, self._reward_key, batch)
+        observation_spec.update(self.reward._state_specs(batch, like))
         return observation_spec
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
         return self.reward.transform_reward_spec(reward_spec)
 
-    def _episode_spec(self) -> Composite:
-        base = self.parent.full_reward_spec[self._reward_key]
-        spec = Unbounded(shape=base.shape, dtype=torch.float32, device=base.device)
-        return Composite(
-            {key: spec.clone() for key in self._episode_keys},
-            shape=self.parent.batch_size,
-            device=base.device,
-        )
-
     def transform_input_spec(self, input_spec: Composite) -> Composite:
-        # As IntrinsicReward: the state the action was taken in and the sums are state.
+        # As IntrinsicReward: r_i of the state and the sums are state.
         state_spec = input_spec.get("full_state_spec", None)
         if state_spec is None:
             state_spec = Composite(shape=input_spec.shape, device=input_spec.device)
-        if self._intrinsic_reward is not None:
-            observed = self.transform_observation_spec(self.parent.full_observation_spec.clone())
-            state_spec[self._in_key] = observed[self._in_key].clone()
-        if self._episode_keys:
-            state_spec.update(self._episode_spec())
+        batch = input_spec.shape
+        state_spec.update(
+            self.reward._state_specs(batch, reward_shaped(self, self._reward_key, batch))
+        )
         input_spec["full_state_spec"] = state_spec
         return input_spec
 
@@ -301,6 +327,13 @@ class LesrCompose(Compose):
     def empty_cache(self) -> None:
         self.__dict__["_no_inverse"] = None
         super().empty_cache()
+
+    def _rebuild_up_to(self, final_transform: Transform) -> Any:
+        # The parent its transforms see, built where torchrl's rebuild fails (nested
+        # Compose objects; see _internals.rebuild_parent).
+        if internals_tested():
+            return rebuild_parent(self, final_transform)
+        return super()._rebuild_up_to(final_transform)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         for t in self._modules["transforms"]:

@@ -25,10 +25,11 @@ import functools
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
-from torchrl.envs.transforms import Compose, Transform
+from torchrl.envs.transforms import CatTensors, Compose, RewardSum, Transform
 
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
@@ -36,7 +37,7 @@ from lesr_torchrl.transforms._internals import LesrEnv, resolve_fused
 from lesr_torchrl.transforms.chain import LesrCompose, LesrTransform
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
-from lesr_torchrl.transforms.state import SourceState, StateRepresentation
+from lesr_torchrl.transforms.state import SourceState, StateRepresentation, on_states
 
 __all__ = [
     "MODES",
@@ -236,8 +237,6 @@ def _chain(
 ) -> Compose:
     if fused:
         return _TaskChain(task, LesrTransform(source, representation, reward))
-    from torchrl.envs.transforms import CatTensors, RewardSum
-
     parts = [source.out_keys[0]]
     if representation.features_key is not None:
         parts.append(representation.features_key)
@@ -256,9 +255,10 @@ def _chain(
 class _TaskCheck:
     """Checks the env a task's chain is put on.
 
-    The check runs once, when the chain gets its container (``set_container``: on
-    ``TransformedEnv(env, chain)``, on ``append_transform`` and when an outer
-    ``Compose`` holding it is put on an env); it costs nothing per step.
+    The check runs when the chain gets its container (``set_container``: on
+    ``TransformedEnv(env, chain)`` and on ``append_transform``) and again when the
+    env computes its specs, which also covers a chain inside a ``Compose`` that was
+    put on an env later; it costs nothing per step.
     """
 
     def __init__(self, task: Task, *transforms: Transform):
@@ -267,9 +267,19 @@ class _TaskCheck:
 
     def set_container(self, container: Transform | EnvBase) -> None:
         super().set_container(container)
-        parent = self.parent
+        try:
+            parent = self.parent
+        except IndexError:
+            # torchrl 0.14 cannot rebuild the parent of a Compose nested first in
+            # another; transform_output_spec checks the env then.
+            parent = None
         if parent is not None:
             _check_base_env(self.__dict__["_lesr_task"], parent)
+
+    def transform_output_spec(self, output_spec: Composite) -> Composite:
+        env = self.container if self.__dict__.get("_container") is not None else None
+        _check_base_env(self.__dict__["_lesr_task"], env, output_spec["full_observation_spec"])
+        return super().transform_output_spec(output_spec)
 
 
 class _TaskChain(_TaskCheck, LesrCompose):
@@ -277,15 +287,39 @@ class _TaskChain(_TaskCheck, LesrCompose):
 
 
 class _StockTaskChain(_TaskCheck, Compose):
-    """The task's stock chain: a torchrl ``Compose`` that checks the env it is put on."""
+    """The task's stock chain: a torchrl ``Compose`` that checks the env it is put on.
+
+    Without an env (``forward``: a replay buffer's transform, a module) it does what
+    the fused chain does: both states of a transition revised (torchrl's
+    ``CatTensors`` reads one level, so it runs on each), the step rewards written, and
+    no episode sums (``RewardSum`` sums along a trajectory, which a sampled transition
+    is not).
+    """
+
+    # The parent RewardSum reads its reward spec from, where torchrl's fails.
+    _rebuild_up_to = LesrCompose._rebuild_up_to
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        for t in self.transforms:
+            if isinstance(t, RewardSum):
+                continue
+            if isinstance(t, CatTensors):
+                tensordict = on_states(tensordict, t.in_keys, t)
+            else:
+                tensordict = t(tensordict)
+        return tensordict
 
 
 _FIX = "build the env with lesr_torchrl.make_base_env(task)"
 
 
-def _check_base_env(task: Task, env: EnvBase) -> None:
-    """Raises ``ValueError`` (one line) when ``env`` is not the task's base env."""
-    spec = env.full_observation_spec
+def _check_base_env(task: Task, env: EnvBase | None, spec: Composite | None = None) -> None:
+    """Raises ``ValueError`` (one line) when ``env`` is not the task's base env.
+
+    ``spec``: the observation spec where the chain starts (default: ``env``'s);
+    ``env``: the env holding the chain (``None``: not known, the reward is not checked).
+    """
+    spec = env.full_observation_spec if spec is None else spec
     parts = task.obs_parts or (("observation", None),)
     size = 0
     for key, idx in parts:
@@ -300,7 +334,7 @@ def _check_base_env(task: Task, env: EnvBase) -> None:
             f"task {task.id}: observation has {size} dims but the task describes "
             f"{task.source_dim}; {_FIX}"
         )
-    if task.reward and not _computes_task_reward(task, env):
+    if task.reward and env is not None and not _computes_task_reward(task, env):
         base = env
         while isinstance(base, TransformedEnv):
             base = base.base_env

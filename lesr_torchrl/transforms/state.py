@@ -12,7 +12,31 @@ from torchrl.envs.transforms import Transform
 
 from lesr_torchrl.transforms._functions import FunctionCaller
 
-__all__ = ["SourceState", "StateRepresentation"]
+__all__ = ["SourceState", "StateRepresentation", "on_states"]
+
+
+def on_states(
+    tensordict: TensorDictBase, keys: Sequence[str], call: Callable[[TensorDictBase], object]
+) -> TensorDictBase:
+    """Runs ``call`` on each state a transition tensordict holds: the root (``s_t``) and
+    ``"next"`` (``s_t+1``), each when it has ``keys``; a tensordict holding neither is
+    handed to ``call`` as it is (so its error names the missing key).
+
+    What a transform's ``forward`` does here: in a replay buffer or a module, the state
+    it revises is at both levels of a transition. Returns a shallow copy of
+    ``tensordict`` with the new entries; ``tensordict`` itself is not changed.
+    """
+    # A shallow copy: a replay buffer may hand over its storage itself (``rb[:]``),
+    # whose raw observation must outlive the reading.
+    tensordict = tensordict.clone(recurse=False)
+    done = False
+    for td in (tensordict, tensordict.get("next", None)):
+        if td is not None and all(key in td.keys() for key in keys):
+            call(td)
+            done = True
+    if not done:
+        call(tensordict)
+    return tensordict
 
 
 class SourceState(Transform):
@@ -77,7 +101,10 @@ class SourceState(Transform):
                 del next_tensordict[key]
         return next_tensordict
 
-    forward = _call
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The source state of a tensordict: of the root and of ``"next"``, each where
+        it has the observation (a transition in a replay buffer has both)."""
+        return on_states(tensordict, self.in_keys, self._call)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -231,7 +258,10 @@ class StateRepresentation(Transform):
             next_tensordict.set(self.joint_key, joint)
         return next_tensordict
 
-    forward = _call
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The features of a tensordict's states: root and ``"next"``, each where it
+        has the source state."""
+        return on_states(tensordict, self.in_keys, self._call)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
