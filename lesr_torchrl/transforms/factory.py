@@ -324,7 +324,7 @@ def _check_base_env(task: Task, env: EnvBase | None, spec: Composite | None = No
     size = 0
     for key, idx in parts:
         if key not in spec.keys():
-            have = ", ".join(repr(k) for k in spec.keys())
+            have = ", ".join(repr(k) for k in spec.keys()) or "no entry"
             raise ValueError(
                 f"task {task.id}: the observation has no {key!r} (it has {have}); {_FIX}"
             )
