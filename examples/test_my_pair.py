@@ -4,7 +4,10 @@ Run it with ``pytest examples/test_my_pair.py`` or ``python examples/test_my_pai
 search does (``check_code`` validates it on real states in a child process), then
 calls the functions directly, then steps a TorchRL env carrying the transforms and
 checks what lands in the tensordict: the joint state the networks read and the
-extrinsic / intrinsic rewards kept apart.
+extrinsic / intrinsic rewards kept apart. Last, torchrl's own transform contract
+(``lesr_torchrl.testing``): the chain with your pair in single, serial and parallel
+envs, in a ``Compose``, before a module and in a replay buffer, each offline use
+equal to the env's values.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import torch
 
 from lesr_torchrl.codegen import check_code, load_pair
 from lesr_torchrl.tasks import get_task
-from lesr_torchrl.transforms import make_env, policy_key
+from lesr_torchrl.testing import CONTRACT, TransformContract, check_pair
+from lesr_torchrl.transforms import lesr_transforms, make_base_env, make_env, policy_key
 
 __all__: list[str] = []
 
@@ -70,6 +74,23 @@ def test_the_ablation_modes_change_inputs_and_rewards(checked):
     assert no_state["source_state"].shape == (3, 8)
     no_ir = make_env(TASK, checked, mode="no_intrinsic", seed=0).rollout(3)["next"]
     torch.testing.assert_close(no_ir["reward"], no_ir["extrinsic_reward"])
+
+
+@pytest.mark.parametrize("check", CONTRACT)
+def test_torchrls_transform_contract(checked, check):
+    # One check of the eleven per test: a failure names the check and the entry.
+    contract = TransformContract(
+        lambda: make_base_env(TASK),
+        lambda: lesr_transforms(get_task(TASK), checked),
+        env_only_keys=("episode_extrinsic_reward", "episode_intrinsic_reward"),
+    )
+    getattr(contract, check)()
+
+
+def test_the_whole_contract_in_one_call():
+    # The same for the ablation a transfer run uses, on the fused and the stock chain.
+    report = check_pair(TASK, PAIR.read_text(), modes=("no_state",), checks=["transform_rb"])
+    assert report == {("no_state", True): ["transform_rb"], ("no_state", False): ["transform_rb"]}
 
 
 if __name__ == "__main__":
