@@ -2,8 +2,12 @@
 
 Keys written (all float32): ``"source_state"`` (d), ``"lesr_features"`` (n),
 ``"joint_state"`` (d + n), ``"extrinsic_reward"``, ``"intrinsic_reward"``, ``"reward"``
-(training reward), ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"`` and,
-for robotics tasks, ``"success"``.
+(training reward), ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``,
+``"state_intrinsic_reward"`` (``r_i`` of the state, kept with it until the step that
+leaves it) and, for robotics tasks, ``"success"``. Each transform passes torchrl's
+transform contract (:mod:`lesr_torchrl.testing`): in any position of a ``Compose``,
+in batched envs, and offline in a replay buffer, where it revises both states of a
+transition.
 
 :func:`make_base_env` is a task's own env (its reward, its observation); :func:`make_env`
 runs the chain as one :class:`LesrTransform` pass (the work of
