@@ -1,5 +1,5 @@
 """The paper's transfer table: the best pair found with TD3, trained unchanged with
-PPO and SAC against their own baselines.
+PPO and SAC (or any registered algorithms, ``--algos``) against their own baselines.
 
 The pair comes from a finished search (``--run DIR``: its ``best/code.py``, on the
 run's task) or a code file (``--code FILE --task ID``); several ``--run`` give one
@@ -10,6 +10,7 @@ Usage::
     python benchmarks/transfer.py --quick          # examples/swimmer_pair.py on Swimmer-v5
     python benchmarks/transfer.py --run runs/FetchPush-A runs/AdroitHandDoor-B ...
     python benchmarks/transfer.py --code best.py --task FetchPush --executor ray
+    python benchmarks/transfer.py --quick --algos ddpg crossq redq
 
 Without ``--quick``: 1e6 steps per training, 5 seeds (the paper's final budget).
 Writes ``transfer.md`` (PI for robotics, RPI for MuJoCo), ``transfer.json`` and
@@ -28,7 +29,7 @@ import _paper  # noqa: E402
 
 __all__ = ["ALGOS", "main"]
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac")  # the paper's; --algos takes any registered algorithm
 _EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "swimmer_pair.py"
 
 
@@ -56,7 +57,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--code", type=Path, default=None, help="a pair's code file")
     p.add_argument("--task", default="Swimmer-v5", help="the task of --code")
     p.add_argument("--steps", type=float, default=None, help="steps per training")
-    p.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
+    from lesr_torchrl.algorithms import algorithm_names, get_algorithm
+
+    p.add_argument("--algos", nargs="+", default=list(ALGOS), choices=algorithm_names())
     args = p.parse_args(argv)
     started = time.time()
     plan = _paper.budget(args)
@@ -70,7 +73,7 @@ def main(argv: list[str] | None = None) -> dict:
         for algo in args.algos:
             for seed in plan.seeds:
                 config = {**plan.train_overrides, "algo": algo, "steps": steps, "seed": seed}
-                if algo == "ppo":
+                if get_algorithm(algo).on_policy:
                     config.pop("random_steps", None)  # on-policy: no random phase
                 for arm, arm_code in (("ours", code), ("base", None)):
                     jobs.append(

@@ -13,35 +13,40 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Any, Literal
+from dataclasses import dataclass, field
+from typing import Any
 
+from lesr_torchrl.algorithms import get_algorithm
+from lesr_torchrl.choices import (
+    LIPSCHITZ_MODES,
+    LOGGERS,
+    LOSSES,
+    MODES,
+    LipschitzMode,
+    LoggerName,
+    LossImpl,
+    Mode,
+)
 from lesr_torchrl.tasks.base import Task
 
 __all__ = ["TrainConfig"]
-
-# Per-algorithm defaults where the references differ (None in TrainConfig = these).
-_ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
-    # sfujim/TD3 main.py / TD3.py
-    "td3": {"batch_size": 256, "hidden": (256, 256), "lr": 3e-4, "random_steps": 25_000},
-    # Lizhi-sjtu/DRL-code-pytorch 5.SAC: batch 256, hidden 256, lr 3e-4, 25e3 random steps
-    "sac": {"batch_size": 256, "hidden": (256, 256), "lr": 3e-4, "random_steps": 25_000},
-    # Lizhi-sjtu/DRL-code-pytorch 4.PPO-continuous: batch_size 2048 (rollout), hidden 64
-    "ppo": {"batch_size": 2048, "hidden": (64, 64), "lr": 3e-4, "random_steps": 0},
-}
 
 
 @dataclass
 class TrainConfig:
     """Every hyperparameter of a training run, with where its default comes from.
 
-    ``None`` means "the algorithm's reference default" (see ``_ALGO_DEFAULTS``). The
-    references: "Fujimoto" is sfujim/TD3 (the TD3 authors' code, the paper's TD3);
-    "DRL-code-pytorch" is Lizhi-sjtu/DRL-code-pytorch, whose SAC and PPO the paper's
-    transfer experiment follows.
+    ``None`` means "the algorithm's reference default" (its registry entry, see
+    :mod:`lesr_torchrl.algorithms`). The references: "Fujimoto" is sfujim/TD3 (the TD3
+    authors' code, the paper's TD3); "DRL-code-pytorch" is Lizhi-sjtu/DRL-code-pytorch,
+    whose SAC and PPO the paper's transfer experiment follows. The fields of one
+    algorithm (TD3's ``policy_noise``..., PPO's ``ppo_minibatch``...) are read by that
+    algorithm's options; any other algorithm's options go in ``algo_options``.
 
     Args:
-        algo: ``"td3"`` (the paper's algorithm), ``"sac"`` or ``"ppo"`` (transfer runs).
+        algo: a registered algorithm: ``"td3"`` (the paper's), ``"sac"``, ``"ppo"``
+            (the paper's transfer runs), ``"ddpg"``, ``"crossq"``, ``"redq"``, or one
+            registered with :func:`~lesr_torchrl.algorithms.register_algorithm`.
         steps: env steps of training (Fujimoto ``max_timesteps`` 1e6; paper N = 1e6).
         seed: seeds torch, numpy, the env (and ``seed + eval_seed_offset`` the eval env).
         mode: the LESR chain's mode (``lesr``, ``no_intrinsic``, ``no_state``, ...);
@@ -108,6 +113,9 @@ class TrainConfig:
         log_every: env steps between training-scalar log lines.
         raise_errors: re-raise unexpected exceptions instead of returning status
             ``"failed"`` (for debugging; a candidate's own failure never raises).
+        algo_options: options of ``algo`` by name (e.g. ``utd_ratio`` for ``redq``),
+            over the fields of the same names and the algorithm's defaults; an unknown
+            name or a value of the wrong type is refused naming the accepted ones.
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task
@@ -116,12 +124,10 @@ class TrainConfig:
         (256, 25000, 50, 0.2)
     """
 
-    algo: Literal["td3", "sac", "ppo"] = "td3"
+    algo: str = "td3"
     steps: int = 1_000_000
     seed: int = 0
-    mode: Literal[
-        "lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"
-    ] = "lesr"
+    mode: Mode = "lesr"
     intrinsic_weight: float | None = None
     random_steps: int | None = None
     batch_size: int | None = None
@@ -134,7 +140,7 @@ class TrainConfig:
     noise_clip: float = 0.5
     expl_noise: float = 0.1
     policy_delay: int = 2
-    loss: Literal["fast", "stock"] = "fast"
+    loss: LossImpl = "fast"
     frames_per_batch: int = 50
     fused: bool | None = None
     ppo_minibatch: int = 64
@@ -153,11 +159,12 @@ class TrainConfig:
     memory_limit_mb: float | None = None
     max_bad_fraction: float = 0.01
     num_threads: int = 1
-    lipschitz_mode: Literal["reward", "return", "spectral"] = "reward"
+    lipschitz_mode: LipschitzMode = "reward"
     log_dir: str | None = None
-    logger: Literal["csv", "tensorboard", "wandb", "none"] = "csv"
+    logger: LoggerName = "csv"
     log_every: int = 1_000
     raise_errors: bool = False
+    algo_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if isinstance(self.hidden, list):
@@ -166,18 +173,20 @@ class TrainConfig:
             problem = _field_problem(f.name, getattr(self, f.name))
             if problem:
                 raise ValueError(f"TrainConfig.{f.name}={getattr(self, f.name)!r}: {problem}")
+        try:
+            get_algorithm(self.algo).check_options(self.algo_options)
+        except ValueError as err:
+            raise ValueError(f"TrainConfig.algo_options: {err}") from None
 
     def resolved(self, task: Task) -> TrainConfig:
         """A copy with every ``None`` default filled in for ``task`` and ``algo``."""
-        if self.algo not in _ALGO_DEFAULTS:
-            raise ValueError(f"algo must be one of {sorted(_ALGO_DEFAULTS)}, got {self.algo!r}")
-        d = _ALGO_DEFAULTS[self.algo]
+        d = get_algorithm(self.algo)
         return dataclasses.replace(
             self,
-            random_steps=d["random_steps"] if self.random_steps is None else self.random_steps,
-            batch_size=d["batch_size"] if self.batch_size is None else self.batch_size,
-            hidden=tuple(d["hidden"] if self.hidden is None else self.hidden),
-            lr=d["lr"] if self.lr is None else self.lr,
+            random_steps=d.random_steps if self.random_steps is None else self.random_steps,
+            batch_size=d.batch_size if self.batch_size is None else self.batch_size,
+            hidden=tuple(d.hidden if self.hidden is None else self.hidden),
+            lr=d.lr if self.lr is None else self.lr,
             intrinsic_weight=(
                 task.intrinsic_weight if self.intrinsic_weight is None else self.intrinsic_weight
             ),
@@ -192,13 +201,10 @@ class TrainConfig:
 # What each field accepts: (kind, lowest value or allowed choices); "int?" etc. also
 # take None. Checked at construction, so a typo'd value fails before any training.
 _FIELD_RULES: dict[str, tuple[str, Any]] = {
-    "algo": ("choice", ("td3", "sac", "ppo")),
+    "algo": ("algo", None),
     "steps": ("int", 1),
     "seed": ("int", 0),
-    "mode": (
-        "choice",
-        ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline"),
-    ),
+    "mode": ("choice", MODES),
     "intrinsic_weight": ("float?", None),
     "random_steps": ("int?", 0),
     "batch_size": ("int?", 1),
@@ -211,7 +217,7 @@ _FIELD_RULES: dict[str, tuple[str, Any]] = {
     "noise_clip": ("float", 0.0),
     "expl_noise": ("float", 0.0),
     "policy_delay": ("int", 1),
-    "loss": ("choice", ("fast", "stock")),
+    "loss": ("choice", LOSSES),
     "frames_per_batch": ("int", 1),
     "fused": ("bool?", None),
     "ppo_minibatch": ("int", 1),
@@ -230,11 +236,12 @@ _FIELD_RULES: dict[str, tuple[str, Any]] = {
     "memory_limit_mb": ("float?", 1.0),
     "max_bad_fraction": ("float", 0.0),
     "num_threads": ("int", 1),
-    "lipschitz_mode": ("choice", ("reward", "return", "spectral")),
+    "lipschitz_mode": ("choice", LIPSCHITZ_MODES),
     "log_dir": ("str?", None),
-    "logger": ("choice", ("csv", "tensorboard", "wandb", "none")),
+    "logger": ("choice", LOGGERS),
     "log_every": ("int", 1),
     "raise_errors": ("bool", None),
+    "algo_options": ("dict", None),
 }
 
 
@@ -245,6 +252,14 @@ def _field_problem(name: str, value: Any) -> str:
         if value is None:
             return ""
         kind = kind[:-1]
+    if kind == "algo":  # the registry's names, plug-ins included
+        from lesr_torchrl.algorithms import algorithm_names
+
+        names = algorithm_names()
+        return "" if value in names else f"must be one of {', '.join(names)}"
+    if kind == "dict":
+        ok = isinstance(value, dict) and all(isinstance(k, str) for k in value)
+        return "" if ok else "must be a mapping of option names to values"
     if kind == "choice":
         return "" if value in rule else f"must be one of {', '.join(rule)}"
     if kind == "bool":

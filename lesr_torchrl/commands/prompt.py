@@ -22,6 +22,8 @@ lipschitz_names, source_dim). --history: a JSON list of {iteration, codes, sugge
 
 
 def register(subparsers) -> argparse.ArgumentParser:
+    from lesr_torchrl.choices import FEEDBACKS  # light: declared once
+
     parser = subparsers.add_parser(
         "prompt",
         help="print the LLM prompt for a task",
@@ -42,7 +44,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--results", metavar="JSON", help="candidates file for --kind analysis")
     parser.add_argument(
         "--feedback",
-        choices=("lipschitz", "return", "spectral", "none"),
+        choices=FEEDBACKS,
         default="lipschitz",
         help="feedback section of the analysis prompt (default: lipschitz)",
     )

@@ -57,11 +57,9 @@ _ALIASES = {
 
 
 def register(subparsers) -> argparse.ArgumentParser:
-    from typing import get_args, get_type_hints
-
+    from lesr_torchrl.algorithms import algorithm_names
     from lesr_torchrl.commands._flags import add_config_flags
     from lesr_torchrl.search import PRESETS, SearchConfig
-    from lesr_torchrl.train import TrainConfig  # light: no torch at import
 
     parser = subparsers.add_parser(
         "run",
@@ -104,8 +102,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         SearchConfig,
         exclude=_EXCLUDED,
         aliases=_ALIASES,
-        # the search's Literal fields give their own choices
-        choices={"algo": get_args(get_type_hints(TrainConfig)["algo"])},
+        # the registry's names, plug-ins included (the Literal fields give their own)
+        choices={"algo": algorithm_names()},
         shown=dict.fromkeys(PRESETS["quick"], "the preset's"),
         helps={"task_files": "TOML/JSON task files whose tasks are registered first"},
     )

@@ -34,12 +34,13 @@ _MEMORY_MB = 8192.0
 
 
 def register(subparsers) -> argparse.ArgumentParser:
+    from lesr_torchrl.algorithms import algorithm_names
     from lesr_torchrl.commands._flags import add_config_flags
     from lesr_torchrl.train import TrainConfig  # light: no torch at import
 
     parser = subparsers.add_parser(
         "train",
-        help="train a pair of functions (or the baseline) with TD3, SAC or PPO",
+        help="train a pair of functions (or the baseline) with TD3, SAC, PPO, DDPG, ...",
         description=(
             "Train one candidate pair of functions (or the plain baseline without --code) "
             "on a task over several seeds, with torchrl's stock losses. Writes one result "
@@ -93,6 +94,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         parser.add_argument_group("training hyperparameters (TrainConfig)"),
         TrainConfig,
         exclude=_EXCLUDED,
+        choices={"algo": algorithm_names()},  # the registry's, plug-ins included
     )
     parser.set_defaults(func=run)
     return parser

@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from lesr_torchrl.choices import LIPSCHITZ_MODES  # declared once
+
 _EXACT = "donot_use_mm_for_euclid_dist"  # the matmul path loses near-identical points
 
 __all__ = [
@@ -315,8 +317,8 @@ class LipschitzMonitor:
         critic: torch.nn.Module | None = None,
         names: Sequence[str] | None = None,
     ):
-        if mode not in ("reward", "return", "spectral"):
-            raise ValueError(f"mode must be 'reward', 'return' or 'spectral', got {mode!r}")
+        if mode not in LIPSCHITZ_MODES:
+            raise ValueError(f"mode must be one of {', '.join(LIPSCHITZ_MODES)}, got {mode!r}")
         if not 0.0 <= tau <= 1.0:
             raise ValueError(f"tau must be in [0, 1], got {tau}")
         self.state_keys = tuple(state_keys)

@@ -1,11 +1,14 @@
-"""One way to build and drive any of the three algorithms: :func:`make_parts`.
+"""The interface the training loop drives, for any registered algorithm: :class:`Learner`.
 
-The training loop needs the same few things of TD3, SAC and PPO: the policy to collect
+The training loop needs the same few things of every algorithm: the policy to collect
 with, the deterministic one to evaluate, whether it learns off or on policy, how to
 draw a minibatch from the replay buffer and how to learn from it, and any transform
-the env needs for the algorithm. :class:`Learner` is that interface; each algorithm's
-parts (:class:`~lesr_torchrl.objectives.TD3Parts`, ``SACParts``, ``PPOParts``) stay
-what their builders return, wrapped here, so the loop has no per-algorithm branch.
+the env needs for the algorithm. :class:`Learner` is that interface, with the common
+answers; each algorithm's module (:mod:`lesr_torchrl.objectives.td3`, ``sac``, ``ppo``,
+``ddpg``, ``crossq``, ``redq``) subclasses it where it differs, and the registry
+(:mod:`lesr_torchrl.algorithms`) says which builder makes which, so the loop has no
+per-algorithm branch. :func:`make_learner` builds one from a TrainConfig,
+:func:`make_parts` from keywords.
 """
 
 from __future__ import annotations
@@ -15,34 +18,31 @@ import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import torch
 
-from lesr_torchrl import _versions
-from lesr_torchrl.objectives.ppo import PPOParts, make_ppo
-from lesr_torchrl.objectives.sac import SACParts, make_sac
-from lesr_torchrl.objectives.td3 import FastTD3Loss, TD3Parts, make_td3
-
-__all__ = ["ALGOS", "Learner", "make_parts"]
+__all__ = ["DirectSampler", "Learner", "make_learner", "make_parts"]
 
 _log = logging.getLogger(__name__)
-
-ALGOS = ("td3", "sac", "ppo")
 
 
 @dataclass
 class Learner:
     """An algorithm's parts behind the interface the training loop uses.
 
+    Subclasses override what their algorithm does differently; the defaults are an
+    off-policy learner whose collecting policy is its actor and which samples with
+    ``rb.sample()``.
+
     Attributes:
-        algo: ``"td3"``, ``"sac"`` or ``"ppo"``.
+        algo: the registered name.
         parts: what the algorithm's builder returned (networks, loss, optimizers).
-        on_policy: PPO learns from each collected batch; TD3 and SAC from a buffer.
+        on_policy: learns from each collected batch (PPO) instead of a buffer.
     """
 
-    algo: Literal["td3", "sac", "ppo"]
-    parts: TD3Parts | SACParts | PPOParts
+    algo: str
+    parts: Any
     on_policy: bool
 
     @property
@@ -53,43 +53,33 @@ class Learner:
 
     @property
     def collect_policy(self) -> Any:
-        """The policy the collector runs: TD3's actor with its exploration noise; SAC's
-        and PPO's stochastic actor."""
-        return self.parts.exploration_policy if self.algo == "td3" else self.parts.actor
+        """The policy the collector runs (by default the actor: a stochastic one)."""
+        return self.parts.actor
 
     @property
     def obs_key(self) -> str:
         return self.parts.obs_key
 
     def sampler(self, rb, batch_size: int) -> Callable[[], Any]:
-        """Draws one minibatch from ``rb``: plain tensors for TD3's fast loss (read from
-        the buffer's storage directly, :class:`DirectSampler`), ``rb.sample()`` else."""
-        fast = self.algo == "td3" and isinstance(self.parts.loss, FastTD3Loss)
-        if fast and _versions.internals_tested():  # it reads the storage's private tensors
-            return DirectSampler(rb, batch_size, self.parts.obs_key)
+        """Draws one minibatch from ``rb`` (by default ``rb.sample``)."""
         return rb.sample
 
     def learn(self, sample: Any, update: int) -> tuple[float, float, bool]:
         """Update ``update`` (counted from 1) of an off-policy learner on ``sample``.
 
         Returns:
-            ``(critic_loss, actor_loss, actor_updated)``; TD3 updates its actor every
-            ``policy_delay`` updates (Fujimoto's ``total_it % policy_freq == 0``), SAC
-            every time.
+            ``(critic_loss, actor_loss, actor_updated)``.
         """
-        if self.algo == "sac":
-            q, a = self.parts.update(sample)
-            return q, a, True
-        actor = update % self.parts.policy_delay == 0
-        if isinstance(sample, tuple):
-            q, a = self.parts.update_tensors(*sample, update_actor=actor)
-        else:
-            q, a = self.parts.update(sample, update_actor=actor)
-        return q, a, actor
+        raise NotImplementedError(f"{self.algo} learns on policy: use learn_batch")
 
     def learn_batch(self, batch, *, lr: float | None = None) -> tuple[float, float]:
-        """PPO's update on one collected batch (``lr``: this batch's learning rate)."""
-        return self.parts.update(batch, lr=lr)
+        """An on-policy update on one collected batch (``lr``: this batch's learning rate)."""
+        raise NotImplementedError(f"{self.algo} learns off policy: use learn")
+
+    def batch_lr(self, progress: float) -> float | None:
+        """The learning rate of the on-policy batch that starts at ``progress`` (the
+        share of the run's steps done); ``None``: unchanged."""
+        return None
 
     def _stateful(self) -> dict[str, torch.nn.Module | torch.optim.Optimizer]:
         """The parts with a state: every module and optimizer, by field name."""
@@ -132,41 +122,55 @@ class Learner:
 
     def critic_spectral_norm(self) -> float:
         """Spectral-norm bound of the (first) critic, from the weights the loss trained
-        (TD3 / SAC: Q1 of the stacked twin critics; PPO: the state-value network); nan
-        (logged) when it cannot be computed."""
+        (stacked critics: the first; PPO: the state-value network); nan (logged) when
+        it cannot be computed."""
         import traceback
 
         from lesr_torchrl.monitor import spectral_norm_bound
 
         loss = self.parts.loss
-        if hasattr(loss, "qvalue_network_params"):
-            module = copy.deepcopy(loss.qvalue_network)
-            loss.qvalue_network_params.detach()[0].to_module(module)
-        else:
-            module = self.parts.critic
         try:
+            if hasattr(loss, "qvalue_network_params"):
+                module = copy.deepcopy(loss.qvalue_network)
+                loss.qvalue_network_params.detach()[0].to_module(module)
+            elif hasattr(loss, "value_network_params"):  # DDPG's one critic
+                module = copy.deepcopy(loss.value_network)
+                loss.value_network_params.detach().to_module(module)
+            else:
+                module = self.parts.critic
             return float(spectral_norm_bound(module))
         except Exception:
             _log.warning("no spectral norm bound:\n%s", traceback.format_exc())
             return float("nan")
 
     def env_transform(self, action_spec) -> Any | None:
-        """A transform the env needs for this algorithm: PPO's Gaussian sample is
-        clipped to the action box for the env only (the loss sees the sample)."""
-        if self.algo != "ppo":
-            return None
-        from torchrl.envs.transforms import ClipTransform
+        """A transform the env needs for this algorithm (by default none)."""
+        return None
 
-        from lesr_torchrl.objectives._nets import action_bounds
 
-        low, high = action_bounds(action_spec)
-        if not bool((low == low[0]).all() and (high == high[0]).all()):
-            # ClipTransform takes scalar bounds only
-            _log.warning("non-uniform action bounds: PPO actions go to the env unclipped")
-            return None
-        return ClipTransform(
-            in_keys_inv=["action"], out_keys_inv=["action"], low=float(low[0]), high=float(high[0])
+def make_learner(config, obs_dim: int, action_spec, *, obs_key: str) -> Learner:
+    """The learner of ``config.algo`` (a resolved TrainConfig), built by its registry entry.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from lesr_torchrl.train_config import TrainConfig
+        >>> cfg = TrainConfig(algo="sac", hidden=(8,), lr=3e-4)
+        >>> learner = make_learner(cfg, 3, Bounded(-1.0, 1.0, (2,)), obs_key="obs")
+        >>> learner.on_policy, learner.collect_policy is learner.actor
+        (False, True)
+    """
+    from lesr_torchrl.algorithms import get_algorithm
+
+    alg = get_algorithm(config.algo)
+    learner = alg.build(
+        obs_dim, action_spec, obs_key=obs_key, config=config, options=alg.options_for(config)
+    )
+    if not isinstance(learner, Learner):
+        raise TypeError(
+            f"the builder of algo {config.algo!r} returned {type(learner).__name__}, "
+            "not a lesr_torchrl.objectives.Learner"
         )
+    return learner
 
 
 def make_parts(
@@ -178,37 +182,22 @@ def make_parts(
     hidden: tuple[int, ...],
     lr: float,
     gamma: float,
-    tau: float = 0.005,
-    policy_noise: float = 0.2,
-    noise_clip: float = 0.5,
-    expl_noise: float = 0.1,
-    policy_delay: int = 2,
-    loss: Literal["fast", "stock"] = "fast",
-    gae_lambda: float = 0.95,
-    clip_epsilon: float = 0.2,
-    entropy_coef: float = 0.01,
-    ppo_epochs: int = 10,
-    ppo_minibatch: int = 64,
-    max_grad_norm: float = 0.5,
+    **hyperparameters: Any,
 ) -> Learner:
     """The networks, loss and update of ``algo``, behind one interface.
 
-    The keywords are :class:`~lesr_torchrl.train.TrainConfig`'s names; each algorithm
-    reads its own (TD3: ``tau`` to ``loss``; PPO: ``gae_lambda`` to
-    ``max_grad_norm``; SAC: ``tau``) and the builders give the references' defaults.
-
     Args:
-        algo: ``"td3"``, ``"sac"`` or ``"ppo"``.
+        algo: a registered algorithm (``"td3"``, ``"sac"``, ``"ppo"``, ``"ddpg"``,
+            ``"crossq"``, ``"redq"``, or one of yours).
         obs_dim: the network input size.
         action_spec: the env's Bounded action spec.
         obs_key: the key the networks read.
         hidden: hidden layer sizes.
         lr: Adam learning rate of every network.
         gamma: discount.
-        tau, policy_noise, noise_clip, expl_noise, policy_delay, loss: TD3's (``tau``
-            SAC's too); see :func:`~lesr_torchrl.objectives.make_td3`.
-        gae_lambda, clip_epsilon, entropy_coef, ppo_epochs, ppo_minibatch,
-            max_grad_norm: PPO's; see :func:`~lesr_torchrl.objectives.make_ppo`.
+        **hyperparameters: any other :class:`~lesr_torchrl.train.TrainConfig` field
+            (``tau``, ``policy_noise``, ``loss``, ``gae_lambda``, ...) or an option of
+            the algorithm (set as ``algo_options``).
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -217,44 +206,15 @@ def make_parts(
         >>> learner.on_policy, learner.collect_policy is learner.actor
         (False, True)
     """
-    if algo == "td3":
-        parts = make_td3(
-            obs_dim,
-            action_spec,
-            obs_key=obs_key,
-            hidden=hidden,
-            actor_lr=lr,
-            critic_lr=lr,
-            gamma=gamma,
-            tau=tau,
-            policy_noise=policy_noise,
-            noise_clip=noise_clip,
-            expl_noise=expl_noise,
-            policy_delay=policy_delay,
-            loss=loss,
-        )
-    elif algo == "sac":
-        parts = make_sac(
-            obs_dim, action_spec, obs_key=obs_key, hidden=hidden, lr=lr, gamma=gamma, tau=tau
-        )
-    elif algo == "ppo":
-        parts = make_ppo(
-            obs_dim,
-            action_spec,
-            obs_key=obs_key,
-            hidden=hidden,
-            lr=lr,
-            gamma=gamma,
-            lmbda=gae_lambda,
-            clip_epsilon=clip_epsilon,
-            entropy_coef=entropy_coef,
-            epochs=ppo_epochs,
-            minibatch_size=ppo_minibatch,
-            max_grad_norm=max_grad_norm,
-        )
-    else:
-        raise ValueError(f"unknown algo {algo!r}; use one of: {', '.join(ALGOS)}")
-    return Learner(algo, parts, on_policy=algo == "ppo")
+    from lesr_torchrl.train_config import TrainConfig
+
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    given = {k: v for k, v in hyperparameters.items() if k in fields}
+    options = {k: v for k, v in hyperparameters.items() if k not in fields}
+    config = TrainConfig(
+        algo=algo, hidden=tuple(hidden), lr=lr, gamma=gamma, algo_options=options, **given
+    )
+    return make_learner(config, obs_dim, action_spec, obs_key=obs_key)
 
 
 class DirectSampler:

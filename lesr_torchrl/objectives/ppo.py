@@ -17,7 +17,9 @@ stored at collection and those the loss recomputes use the same statistics.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -28,8 +30,11 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_bounds, mlp
+from lesr_torchrl.objectives.parts import Learner
 
-__all__ = ["PPOParts", "RunningNorm", "make_ppo"]
+__all__ = ["PPOLearner", "PPOParts", "RunningNorm", "build", "make_ppo"]
+
+_log = logging.getLogger(__name__)
 
 
 class RunningNorm(nn.Module):
@@ -226,3 +231,56 @@ def make_ppo(
         minibatch_size=minibatch_size,
         obs_key=obs_key,
     )
+
+
+@dataclass
+class PPOLearner(Learner):
+    """PPO behind the training loop's interface: learns on policy from each collected
+    batch, with the reference's linear learning-rate decay; its Gaussian sample is
+    clipped to the action box for the env only (the loss sees the sample).
+
+    Attributes:
+        lr: the initial learning rate.
+        lr_decay: decay it linearly to 0 over the run (DRL-code-pytorch
+            ``use_lr_decay``).
+    """
+
+    lr: float = 3e-4
+    lr_decay: bool = True
+
+    def learn_batch(self, batch, *, lr: float | None = None) -> tuple[float, float]:
+        return self.parts.update(batch, lr=lr)
+
+    def batch_lr(self, progress: float) -> float | None:
+        return self.lr * max(0.0, 1.0 - progress) if self.lr_decay else None
+
+    def env_transform(self, action_spec) -> Any | None:
+        from torchrl.envs.transforms import ClipTransform
+
+        low, high = action_bounds(action_spec)
+        if not bool((low == low[0]).all() and (high == high[0]).all()):
+            # ClipTransform takes scalar bounds only
+            _log.warning("non-uniform action bounds: PPO actions go to the env unclipped")
+            return None
+        return ClipTransform(
+            in_keys_inv=["action"], out_keys_inv=["action"], low=float(low[0]), high=float(high[0])
+        )
+
+
+def build(obs_dim: int, action_spec, *, obs_key: str, config, options) -> PPOLearner:
+    """The registry's builder of ``ppo`` (see :mod:`lesr_torchrl.algorithms.ppo`)."""
+    parts = make_ppo(
+        obs_dim,
+        action_spec,
+        obs_key=obs_key,
+        hidden=config.hidden,
+        lr=config.lr,
+        gamma=config.gamma,
+        lmbda=options.gae_lambda,
+        clip_epsilon=options.clip_epsilon,
+        entropy_coef=options.entropy_coef,
+        epochs=options.ppo_epochs,
+        minibatch_size=options.ppo_minibatch,
+        max_grad_norm=options.max_grad_norm,
+    )
+    return PPOLearner(config.algo, parts, on_policy=True, lr=config.lr, lr_decay=options.lr_decay)

@@ -12,6 +12,7 @@ scale goes through torchrl's default ``biased_softplus_1.0`` mapping (torchrl's
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -21,8 +22,9 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from lesr_torchrl.objectives._nets import DirectWriteModule, action_bounds, mlp
+from lesr_torchrl.objectives.parts import Learner
 
-__all__ = ["SACParts", "make_sac"]
+__all__ = ["SACLearner", "SACParts", "build", "make_sac"]
 
 
 @dataclass
@@ -136,3 +138,26 @@ def make_sac(
         target_updater=SoftUpdate(loss, tau=tau),
         obs_key=obs_key,
     )
+
+
+class SACLearner(Learner):
+    """SAC behind the training loop's interface: its stochastic actor collects; every
+    update trains critics, actor and temperature."""
+
+    def learn(self, sample: Any, update: int) -> tuple[float, float, bool]:
+        q, a = self.parts.update(sample)
+        return q, a, True
+
+
+def build(obs_dim: int, action_spec, *, obs_key: str, config, options) -> SACLearner:
+    """The registry's builder of ``sac`` (see :mod:`lesr_torchrl.algorithms.sac`)."""
+    parts = make_sac(
+        obs_dim,
+        action_spec,
+        obs_key=obs_key,
+        hidden=config.hidden,
+        lr=config.lr,
+        gamma=config.gamma,
+        tau=config.tau,
+    )
+    return SACLearner(config.algo, parts, on_policy=False)

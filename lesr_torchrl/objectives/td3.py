@@ -14,8 +14,9 @@ checks that values and gradients equal the stock module's on the same batch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -27,8 +28,17 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 
 from lesr_torchrl import _versions
 from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_bounds, mlp
+from lesr_torchrl.objectives.parts import DirectSampler, Learner
 
-__all__ = ["FastGaussianNoise", "FastTD3Loss", "ForeachSoftUpdate", "TD3Parts", "make_td3"]
+__all__ = [
+    "FastGaussianNoise",
+    "FastTD3Loss",
+    "ForeachSoftUpdate",
+    "TD3Learner",
+    "TD3Parts",
+    "build",
+    "make_td3",
+]
 
 
 def _linear_keys(module: nn.Module) -> list[tuple[str, ...]]:
@@ -499,3 +509,49 @@ def make_td3(
 def _trainable(params) -> list[torch.Tensor]:
     """The parameters (not the buffers such as the tanh head's bounds) of a params dict."""
     return [p for p in params.values(True, True) if p.requires_grad]
+
+
+class TD3Learner(Learner):
+    """TD3 behind the training loop's interface: collects with the exploration noise,
+    updates its actor every ``policy_delay`` updates (Fujimoto's ``total_it %
+    policy_freq == 0``), samples plain tensors for its fast loss."""
+
+    @property
+    def collect_policy(self) -> Any:
+        return self.parts.exploration_policy
+
+    def sampler(self, rb, batch_size: int) -> Callable[[], Any]:
+        """Plain tensors for the fast loss (read from the buffer's storage directly,
+        :class:`~lesr_torchrl.objectives.parts.DirectSampler`), ``rb.sample()`` else."""
+        fast = isinstance(self.parts.loss, FastTD3Loss)
+        if fast and _versions.internals_tested():  # it reads the storage's private tensors
+            return DirectSampler(rb, batch_size, self.parts.obs_key)
+        return rb.sample
+
+    def learn(self, sample: Any, update: int) -> tuple[float, float, bool]:
+        actor = update % self.parts.policy_delay == 0
+        if isinstance(sample, tuple):
+            q, a = self.parts.update_tensors(*sample, update_actor=actor)
+        else:
+            q, a = self.parts.update(sample, update_actor=actor)
+        return q, a, actor
+
+
+def build(obs_dim: int, action_spec, *, obs_key: str, config, options) -> TD3Learner:
+    """The registry's builder of ``td3`` (see :mod:`lesr_torchrl.algorithms.td3`)."""
+    parts = make_td3(
+        obs_dim,
+        action_spec,
+        obs_key=obs_key,
+        hidden=config.hidden,
+        actor_lr=config.lr,
+        critic_lr=config.lr,
+        gamma=config.gamma,
+        tau=config.tau,
+        policy_noise=options.policy_noise,
+        noise_clip=options.noise_clip,
+        expl_noise=options.expl_noise,
+        policy_delay=options.policy_delay,
+        loss=options.loss,
+    )
+    return TD3Learner(config.algo, parts, on_policy=False)

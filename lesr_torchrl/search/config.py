@@ -17,9 +17,23 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any
 
 from lesr_torchrl import rundir
+from lesr_torchrl.choices import (  # declared once, re-exported here
+    CANDIDATE_MODES,
+    EXECUTORS,
+    FEEDBACKS,
+    FINAL_BUDGETS,
+    METHODS,
+    SCHEDULES,
+    CandidateMode,
+    ExecutorName,
+    Feedback,
+    FinalBudget,
+    Method,
+    Schedule,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -46,19 +60,6 @@ __all__ = [
     "validate",
 ]
 
-Method = Literal["lesr", "eureka"]
-Feedback = Literal["lipschitz", "return", "spectral", "none"]
-CandidateMode = Literal["lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source"]
-ExecutorName = Literal["local", "ray", "inline"]
-FinalBudget = Literal["same", "equal"]
-Schedule = Literal["full", "halving"]
-
-METHODS: tuple[str, ...] = get_args(Method)
-FEEDBACKS: tuple[str, ...] = get_args(Feedback)
-CANDIDATE_MODES: tuple[str, ...] = get_args(CandidateMode)
-EXECUTORS: tuple[str, ...] = get_args(ExecutorName)
-FINAL_BUDGETS: tuple[str, ...] = get_args(FinalBudget)
-SCHEDULES: tuple[str, ...] = get_args(Schedule)
 
 # The default wall-clock limit of one training, from its step budget: LIMIT_FACTOR
 # times as long as it takes at REFERENCE_STEPS_PER_S (the TD3 rate measured on one
@@ -208,7 +209,10 @@ class SearchConfig:
     def __post_init__(self) -> None:
         self.seeds = tuple(int(s) for s in self.seeds)
         self.task_files = tuple(str(p) for p in self.task_files)
+        from lesr_torchrl.algorithms import algorithm_names
+
         for name, value, allowed in (
+            ("algo", self.algo, algorithm_names()),
             ("method", self.method, METHODS),
             ("feedback", self.feedback, FEEDBACKS),
             ("mode", self.mode, CANDIDATE_MODES),

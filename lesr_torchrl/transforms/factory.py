@@ -31,6 +31,7 @@ from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.transforms import CatTensors, Compose, RewardSum, Transform
 
+from lesr_torchrl.choices import MODES  # declared once
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
 from lesr_torchrl.transforms._internals import LesrEnv, resolve_fused
@@ -50,8 +51,6 @@ __all__ = [
     "nonfinite_counts",
     "policy_key",
 ]
-
-MODES = ("lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source", "baseline")
 
 _POLICY_KEYS = {"no_state": "source_state", "drop_source": "lesr_features"}
 
