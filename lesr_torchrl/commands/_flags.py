@@ -43,7 +43,7 @@ import typing
 from collections.abc import Collection, Mapping
 from typing import Any
 
-__all__ = ["add_config_flags", "config_kwargs", "field_docs", "plain"]
+__all__ = ["add_config_flags", "config_kwargs", "field_docs", "llm_option_pairs", "plain"]
 
 
 def add_config_flags(
@@ -177,6 +177,19 @@ class _Switch(argparse.BooleanOptionalAction):
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
         setattr(namespace, self.dest, option_string in self.positive)
+
+
+def llm_option_pairs(items: list[str]) -> dict[str, Any]:
+    """``--llm-option KEY=VALUE`` values as a dict (VALUE read as JSON, else text).
+
+    Examples:
+        >>> llm_option_pairs(["temperature=0.5", "model=m"])
+        {'temperature': 0.5, 'model': 'm'}
+
+    Raises:
+        ValueError: an item without ``=``.
+    """
+    return dict(_pair("--llm-option", item) for item in items)
 
 
 def _pair(flag: str, item: str) -> tuple[str, Any]:

@@ -59,6 +59,7 @@ _ALIASES = {
 def register(subparsers) -> argparse.ArgumentParser:
     from lesr_torchrl.algorithms import algorithm_names
     from lesr_torchrl.commands._flags import add_config_flags
+    from lesr_torchrl.llm import backend_names
     from lesr_torchrl.search import PRESETS, SearchConfig
 
     parser = subparsers.add_parser(
@@ -97,12 +98,21 @@ def register(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="token budget of the whole run; a request past it is refused (default: none)",
     )
+    a(
+        "--llm-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the --llm backend (repeatable; VALUE as JSON, else text), "
+        "checked against the backend's options: e.g. --llm-option temperature=0.7 "
+        f"(backends: {', '.join(backend_names())})",
+    )
     add_config_flags(
         parser.add_argument_group("the search (SearchConfig)"),
         SearchConfig,
         exclude=_EXCLUDED,
         aliases=_ALIASES,
-        # the registry's names, plug-ins included (the Literal fields give their own)
+        # the registries' names, plug-ins included (the Literal fields give their own)
         choices={"algo": algorithm_names()},
         shown=dict.fromkeys(PRESETS["quick"], "the preset's"),
         helps={"task_files": "TOML/JSON task files whose tasks are registered first"},
@@ -115,13 +125,21 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 # The options --resume accepts besides the directory (the LLM may change on resume).
 _RESUME_OPTIONS = {
-    *("resume", "llm", "model", "base_url", "max_llm_tokens"),
+    *("resume", "llm", "model", "base_url", "max_llm_tokens", "llm_option"),
     *("func", "command", "verbose", "verbose_after", "_defaults"),  # argparse's own
 }
 
 
 def _llm_options(args: argparse.Namespace) -> dict:
-    return {
+    """The backend options given: --model, --base-url, --max-llm-tokens and each
+    --llm-option, the latter checked against the --llm backend's options.
+
+    Raises:
+        ValueError: a malformed --llm-option, or one the backend does not take.
+    """
+    from lesr_torchrl.commands._flags import llm_option_pairs
+
+    given = {
         k: v
         for k, v in (
             ("model", args.model),
@@ -130,6 +148,12 @@ def _llm_options(args: argparse.Namespace) -> dict:
         )
         if v is not None
     }
+    extra = llm_option_pairs(getattr(args, "llm_option", None) or [])
+    if extra:
+        from lesr_torchrl.llm import check_backend_options, default_llm_spec
+
+        check_backend_options(args.llm or default_llm_spec(), extra)
+    return {**given, **extra}
 
 
 def config_from_args(args: argparse.Namespace):

@@ -29,9 +29,11 @@ Examples:
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import logging
 import os
+from collections.abc import Callable
 from typing import Any
 
 from lesr_torchrl._lazy import lazy_getattr
@@ -57,10 +59,14 @@ __all__ = [
     "ReplayThenLive",
     "Request",
     "TranscriptMiss",
+    "backend_names",
+    "backend_options",
+    "check_backend_options",
     "default_llm_spec",
     "feature_catalogue",
     "make_llm",
     "read_transcript",
+    "register_backend",
 ]
 
 # Loaded on first use, so that importing the package stays light (no SDK).
@@ -81,7 +87,121 @@ __getattr__ = lazy_getattr(__name__, _LAZY, globals())
 
 _log = logging.getLogger("lesr_torchrl.llm")
 
-_SPECS = ("anthropic", "offline", "replay:PATH", "openai")
+# The backends by name: a factory ``factory(*, transcript=None, **options) -> LLM`` or,
+# for the built-in ones, "module:attribute" (imported when used: no SDK at import).
+_BACKENDS: dict[str, Any] = {
+    "anthropic": "lesr_torchrl.llm.anthropic_llm:AnthropicLLM",
+    "offline": "lesr_torchrl.llm.offline:OfflineProposer",
+    "openai": "lesr_torchrl.llm.openai_llm:OpenAILLM",
+}
+_BUILTIN = frozenset(_BACKENDS)
+
+
+def register_backend(name: str, factory: Callable[..., Any], *, overwrite: bool = False) -> None:
+    """Make ``name`` an LLM backend: ``make_llm(name)``, ``--llm name``.
+
+    Args:
+        name: the spec that names it (a plain name; ``replay:`` is taken).
+        factory: ``factory(*, transcript=None, **options)`` returning an object of the
+            :class:`LLM` protocol (subclass :class:`~lesr_torchrl.llm._common.BaseLLM`
+            and implement ``_complete`` to get the transcript, the budget, retries
+            and resume). Its keyword-only parameters are the options it accepts
+            (``--llm-option KEY=VALUE`` is checked against them and their types).
+        overwrite: replace a backend of that name.
+
+    Raises:
+        ValueError: the name is taken (without ``overwrite``) or not a plain name.
+
+    Examples:
+        >>> from lesr_torchrl.llm.offline import OfflineProposer
+        >>> register_backend("offline2", OfflineProposer)
+        >>> make_llm("offline2", seed=3).name
+        'offline'
+        >>> _ = _BACKENDS.pop("offline2")
+    """
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"backend name {name!r}: use a plain name such as 'my_llm'")
+    if name in _BACKENDS and not overwrite:
+        raise ValueError(f"LLM backend {name!r} is registered already; pass overwrite=True")
+    _BACKENDS[name] = factory
+
+
+def backend_names() -> tuple[str, ...]:
+    """The backend specs (plug-ins of ``$LESR_PLUGINS`` loaded first), ``replay:PATH``
+    last."""
+    from lesr_torchrl.algorithms.registry import load_plugins
+
+    load_plugins()
+    return (*sorted(_BACKENDS), "replay:PATH")
+
+
+def _factory(spec: str) -> Any:
+    if spec not in _BACKENDS:
+        from lesr_torchrl.algorithms.registry import load_plugins
+
+        load_plugins()
+    factory = _BACKENDS.get(spec)
+    if factory is None:
+        raise ValueError(f"unknown --llm {spec!r}: use one of {', '.join(backend_names())}")
+    if isinstance(factory, str):
+        module, _, attr = factory.partition(":")
+        factory = getattr(importlib.import_module(module), attr)
+    return factory
+
+
+def backend_options(spec: str) -> dict[str, Any]:
+    """The options backend ``spec`` accepts: its factory's keyword-only parameters
+    (``transcript`` aside), name -> type hint (``Any`` where it has none).
+
+    Examples:
+        >>> sorted(backend_options("offline"))[:3]
+        ['max_concurrency', 'max_features', 'max_llm_tokens']
+    """
+    import typing
+
+    if spec.startswith("replay:"):
+        return {}
+    factory = _factory(spec)
+    target = factory.__init__ if isinstance(factory, type) else factory
+    try:
+        hints = typing.get_type_hints(target)
+    except Exception:  # an annotation that does not resolve: no type check
+        hints = {}
+    return {
+        name: hints.get(name, Any)
+        for name, p in inspect.signature(target).parameters.items()
+        if p.kind == p.KEYWORD_ONLY and name != "transcript"
+    }
+
+
+def check_backend_options(spec: str, options: dict[str, Any]) -> None:
+    """Refuse, in one line, an option that backend ``spec`` does not take or a value of
+    the wrong type (``--llm-option KEY=VALUE``), naming the accepted options.
+
+    Raises:
+        ValueError: the first such option.
+
+    Examples:
+        >>> try:
+        ...     check_backend_options("offline", {"seed": "x"})
+        ... except ValueError as err:
+        ...     print(str(err)[:52])
+        --llm-option seed='x': must be int; --llm offline ta
+    """
+    from lesr_torchrl._typecheck import fits, hint_name
+
+    accepted = backend_options(spec)
+    listed = ", ".join(f"{k} ({hint_name(v)})" for k, v in sorted(accepted.items())) or "none"
+    for key, value in options.items():
+        if key not in accepted:
+            raise ValueError(
+                f"--llm-option {key}: --llm {spec} takes no such option; it takes: {listed}"
+            )
+        if not fits(value, accepted[key]):
+            raise ValueError(
+                f"--llm-option {key}={value!r}: must be {hint_name(accepted[key])}; "
+                f"--llm {spec} takes: {listed}"
+            )
 
 
 def default_llm_spec() -> str:
@@ -92,30 +212,6 @@ def default_llm_spec() -> str:
         True
     """
     return "anthropic" if os.environ.get("ANTHROPIC_API_KEY") else "offline"
-
-
-def _backend_class(spec: str) -> type:
-    if spec == "anthropic":
-        from lesr_torchrl.llm.anthropic_llm import AnthropicLLM
-
-        return AnthropicLLM
-    if spec == "offline":
-        from lesr_torchrl.llm.offline import OfflineProposer
-
-        return OfflineProposer
-    if spec == "openai":
-        from lesr_torchrl.llm.openai_llm import OpenAILLM
-
-        return OpenAILLM
-    raise ValueError(f"unknown --llm {spec!r}: use one of {', '.join(_SPECS)}")
-
-
-def _accepted(cls: type) -> set[str]:
-    return {
-        name
-        for name, p in inspect.signature(cls.__init__).parameters.items()
-        if p.kind == p.KEYWORD_ONLY
-    }
 
 
 # Every option some backend takes (tests check this against their signatures); kept
@@ -181,7 +277,11 @@ def make_llm(spec: str, *, transcript: str | os.PathLike[str] | None = None, **o
         'offline'
     """
     options = {k: v for k, v in options.items() if v is not None}
-    unknown = sorted(set(options) - _OPTIONS)
+    known = set(_OPTIONS)
+    for name in list(_BACKENDS):
+        if name not in _BUILTIN:  # a plug-in's options (the built-ins' are _OPTIONS)
+            known |= set(backend_options(name))
+    unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"unknown LLM option(s) {unknown}; known: {sorted(_OPTIONS)}")
     resume = bool(options.pop("resume", False))
@@ -192,8 +292,8 @@ def make_llm(spec: str, *, transcript: str | os.PathLike[str] | None = None, **o
         if not path:
             raise ValueError("--llm replay:PATH needs the path of a llm_transcript.jsonl")
         return ReplayLLM(path, transcript=transcript)
-    cls = _backend_class(spec)
-    accepted = _accepted(cls)
+    cls = _factory(spec)
+    accepted = set(backend_options(spec))
     ignored = sorted(set(options) - accepted)
     if ignored:
         _log.debug("--llm %s ignores options %s", spec, ignored)

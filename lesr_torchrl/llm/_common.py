@@ -234,6 +234,36 @@ class BaseLLM:
             [(req, h, occ, est) for (req, h, occ), est in zip(jobs, estimates, strict=True)]
         )
 
+    def complete_as(self, jobs: list[tuple[Request, str, int]]) -> list[Completion]:
+        """Answer live requests whose transcript hash and occurrence the caller chose
+        (a replay that answers the rest of a batch itself: :class:`ReplayThenLive`).
+
+        Args:
+            jobs: ``(request, request_hash, occurrence)`` each; later requests of this
+                backend with that hash count on from ``occurrence + 1``.
+
+        Raises:
+            BudgetExceeded: the jobs would exceed ``max_llm_tokens``; nothing sent
+                and no occurrence taken.
+        """
+        if not jobs:
+            return []
+        estimates = [self._estimate_tokens(req) for req, _, _ in jobs]
+        with self._lock:
+            self._check_budget(sum(estimates), len(jobs))
+            self._reserved += sum(estimates)
+            for _, key, occ in jobs:
+                self._occurrences[key] = max(self._occurrences[key], occ + 1)
+        return self._run_jobs(
+            [(req, key, occ, est) for (req, key, occ), est in zip(jobs, estimates, strict=True)]
+        )
+
+    def count_tokens_used(self, tokens: int) -> None:
+        """Count ``tokens`` spent elsewhere (a resumed run's recorded answers) against
+        this backend's ``max_llm_tokens`` budget."""
+        with self._lock:
+            self._tokens_before += int(tokens)
+
     # -- accounting ------------------------------------------------------------
     def request_hash(self, request: Request) -> str:
         """The transcript hash of ``request`` as this backend would send it."""

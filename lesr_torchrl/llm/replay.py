@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from lesr_torchrl.llm._common import BaseLLM
-from lesr_torchrl.llm.base import Completion, PermanentLLMError, Request
+from lesr_torchrl.llm.base import BudgetExceeded, Completion, PermanentLLMError, Request
 from lesr_torchrl.llm.transcript import prompt_hash, read_transcript
 
 __all__ = ["ReplayLLM", "ReplayThenLive", "TranscriptMiss", "first_difference"]
@@ -294,7 +294,7 @@ class ReplayThenLive:
             + int(r.get("usage", {}).get("output_tokens", 0))
             for r in records
         )
-        live._tokens_before += self.recorded_tokens
+        live.count_tokens_used(self.recorded_tokens)
 
     def complete(self, request: Request) -> Completion:
         """Answer one request (see :meth:`complete_many`)."""
@@ -325,23 +325,11 @@ class ReplayThenLive:
                 else:
                     live_jobs.append((i, req, key, occ))
         if live_jobs:
-            live = self.live
-            estimates = [live._estimate_tokens(req) for _, req, _, _ in live_jobs]
-            with live._lock:
-                try:
-                    live._check_budget(sum(estimates), len(live_jobs))
-                except BaseException:
-                    self._forget(live_jobs)
-                    raise
-                live._reserved += sum(estimates)
-                for _, _, key, occ in live_jobs:
-                    live._occurrences[key] = max(live._occurrences[key], occ + 1)
-            answers = live._run_jobs(
-                [
-                    (req, key, occ, est)
-                    for (_, req, key, occ), est in zip(live_jobs, estimates, strict=True)
-                ]
-            )
+            try:
+                answers = self.live.complete_as([(req, key, occ) for _, req, key, occ in live_jobs])
+            except BudgetExceeded:
+                self._forget(live_jobs)
+                raise
             for (i, _, _, _), ans in zip(live_jobs, answers, strict=True):
                 results[i] = ans
         return [r for r in results if r is not None]
