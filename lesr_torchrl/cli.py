@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from lesr_torchrl import __version__
+from lesr_torchrl.algorithms.registry import PLUGINS_ENV, load_plugins
 
 __all__ = ["build_parser", "main"]
 
@@ -45,6 +47,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)"
     )
+    parser.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (repeatable): it registers algorithms or LLM backends "
+        f"with register_algorithm / register_backend; also ${PLUGINS_ENV} (comma-separated)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:
         importlib.import_module(f"lesr_torchrl.commands.{name}").register(sub)
@@ -62,7 +72,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _plugins(argv: list[str]) -> list[str]:
+    """The modules of ``--plugin MODULE`` / ``--plugin=MODULE`` before the command."""
+    out, it = [], iter(argv)
+    for arg in it:
+        if arg == "--plugin":
+            out.append(next(it, ""))
+        elif arg.startswith("--plugin="):
+            out.append(arg.split("=", 1)[1])
+        elif not arg.startswith("-"):
+            break  # the command: what follows is its own
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Plug-ins register before the parser is built (their names are --algo / --llm
+    # choices) and, through the environment, in every worker process.
+    plugins = [m for m in _plugins(argv) if m]
+    if plugins:
+        os.environ[PLUGINS_ENV] = ",".join(
+            [m for m in os.environ.get(PLUGINS_ENV, "").split(",") if m] + plugins
+        )
+    try:
+        load_plugins()
+    except ValueError as err:
+        print(f"lesr: {err}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     verbose = args.verbose + getattr(args, "verbose_after", 0)
