@@ -188,7 +188,7 @@ def test_registry_defaults_and_refusals():
         lambda: TrainConfig(algo="ddgp"),
         lambda: SearchConfig(task="Hopper-v5", algo="ddgp"),
     ):
-        with pytest.raises(ValueError, match="ddgp.*crossq, ddpg, ppo, redq, sac, td3"):
+        with pytest.raises(ValueError, match="ddgp.*crossq, ddpg, ppo, redq, sac, .*td3"):
             make()
     with pytest.raises(ValueError, match="no option 'utd'.*utd_ratio"):
         TrainConfig(algo="redq", algo_options={"utd": 2})

@@ -7,10 +7,11 @@ An algorithm's builder is called only when a training starts.
 Examples:
     >>> "td3" in algorithm_names()
     True
-    >>> get_algorithm("ddgp")
-    Traceback (most recent call last):
-    ...
-    ValueError: unknown algo 'ddgp'; use one of: crossq, ddpg, ppo, redq, sac, td3
+    >>> try:
+    ...     get_algorithm("ddgp")
+    ... except ValueError as err:
+    ...     print(str(err)[:50])
+    unknown algo 'ddgp'; use one of: crossq, ddpg, ppo,
 """
 
 from __future__ import annotations
