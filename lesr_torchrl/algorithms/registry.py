@@ -11,7 +11,7 @@ Examples:
     ...     get_algorithm("ddgp")
     ... except ValueError as err:
     ...     print(str(err)[:50])
-    unknown algo 'ddgp'; use one of: crossq, ddpg, ppo,
+    unknown algo 'ddgp'; use one of: crossq, ddpg, ppo
 """
 
 from __future__ import annotations

@@ -126,7 +126,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 # The options --resume accepts besides the directory (the LLM may change on resume).
 _RESUME_OPTIONS = {
     *("resume", "llm", "model", "base_url", "max_llm_tokens", "llm_option"),
-    *("func", "command", "verbose", "verbose_after", "_defaults"),  # argparse's own
+    *("func", "command", "verbose", "verbose_after", "_defaults", "plugin"),  # argparse's own
 }
 
 
