@@ -20,6 +20,6 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   # torch first and exactly pinned: the CPU wheel served locally; an unpinned torch
   # would pull a multi-GB CUDA build.
   .venv/bin/python -m pip install -q "torch==2.13.0"
-  .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev,openai,ray,analysis]"
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev,openai,ray,analysis,docs,hydra]"
   echo "$WANT" > "$STAMP"
 fi

@@ -1,5 +1,6 @@
-"""Lipschitz feedback: per-dimension constants over trajectories on a collector
-(:class:`LipschitzMonitor`), a dataset's global constant, a critic's spectral bound.
+"""Lipschitz feedback: per-dimension constants over trajectories on a collector or a
+torchrl trainer (:class:`LipschitzMonitor`, a trainer hook whose ``stats()`` any torchrl
+logger records), a dataset's global constant, a critic's spectral bound.
 """
 
 from __future__ import annotations

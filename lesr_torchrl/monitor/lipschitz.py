@@ -1,18 +1,21 @@
 """Lipschitz constants of the reward with respect to the state: per dimension over
 trajectories (the paper's feedback, Eq. 2-3), of a whole dataset (Definition 1), and the
-spectral-norm bound of a critic.
+spectral-norm bound of a critic. The monitor is a torchrl trainer hook: its
+:meth:`~LipschitzMonitor.stats` are flat scalars any torchrl logger records.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.trainers import TrainerHookBase
 
 _EXACT = "donot_use_mm_for_euclid_dist"  # the matmul path loses near-identical points
 
@@ -30,6 +33,17 @@ logger = logging.getLogger(__name__)
 
 # Unfinished trajectories kept at most (live ones: one per sub-env of every worker).
 _MAX_PENDING = 4096
+
+# Names stats() writes under "lipschitz/" itself: no state key may take them.
+_RESERVED = frozenset({"max", "mean", "n_trajectories", "spectral_norm"})
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def _label(name: Any) -> str:
+    """A logger-safe name: a nested key joined by ``"."``, other characters as ``_``."""
+    text = ".".join(map(str, name)) if isinstance(name, tuple) else str(name)
+    return _UNSAFE.sub("_", text).strip("_")
+
 
 # Added to every gap |x_(k+1) - x_k| (design contract): tied values of a dimension with
 # different rewards give |dr| / eps instead of a division by zero. 1e-6 is far below the
@@ -252,11 +266,13 @@ def _nearest(xs: torch.Tensor, k: int, chunk: int, method: str) -> torch.Tensor:
     return torch.cat(out)
 
 
-class LipschitzMonitor:
+class LipschitzMonitor(TrainerHookBase):
     """Per-dimension Lipschitz constants of the reward w.r.t. the joint state, on a collector.
 
     Attached with :meth:`attach` to torchrl's ``Collector``, ``MultiSyncCollector`` or
-    ``MultiAsyncCollector``, or fed by hand with :meth:`update`; each collected batch is
+    ``MultiAsyncCollector``, registered on a torchrl ``Trainer`` with :meth:`register`
+    (a ``TrainerHookBase``: it reads each collected batch and logs :meth:`stats` through
+    the trainer's logger), or fed by hand with :meth:`update`; each collected batch is
     split into trajectories by episode boundaries (``done`` or ``truncated`` under
     ``"next"``, and changes of ``("collector", "traj_ids")`` when present). A
     trajectory cut by the end of a batch is kept and completed by the next batch that
@@ -301,6 +317,8 @@ class LipschitzMonitor:
         ...     ...
         >>> monitor.summary()["names"]  # doctest: +SKIP
         ['x', 'v', 'feature_0']
+        >>> monitor.stats()["lipschitz/n_trajectories"]
+        0.0
     """
 
     def __init__(
@@ -319,6 +337,12 @@ class LipschitzMonitor:
             raise ValueError(f"mode must be 'reward', 'return' or 'spectral', got {mode!r}")
         if not 0.0 <= tau <= 1.0:
             raise ValueError(f"tau must be in [0, 1], got {tau}")
+        reserved = [key for key in state_keys if _label(key) in _RESERVED]
+        if reserved:
+            raise ValueError(
+                f"state key {reserved[0]!r} is a name stats() reserves "
+                f"({', '.join(sorted(_RESERVED))}); rename that key in the env"
+            )
         self.state_keys = tuple(state_keys)
         self.reward_key = reward_key
         self.mode = mode
@@ -333,6 +357,8 @@ class LipschitzMonitor:
         # Unfinished trajectories: ("traj", id) or ("row", sub-env row) -> their rows.
         self._pending: dict[tuple[str, int], dict[str, torch.Tensor]] = {}
         self._key_sizes: dict[str, int] = {}
+        # The trainer's twin Q-networks when register() took them (mode "spectral").
+        self._trainer_critic: tuple[torch.nn.Module, TensorDictBase] | None = None
 
     def attach(self, collector: Any) -> LipschitzMonitor:
         """Reads every batch the collector yields, in this process.
@@ -400,9 +426,6 @@ class LipschitzMonitor:
 
             collector.post_collect_hook = hook
         return self
-
-    def __call__(self, batch: TensorDictBase) -> None:
-        self.update(batch)
 
     def update(self, batch: TensorDictBase) -> int:
         """Adds the complete trajectories of one collected batch; returns how many.
@@ -501,8 +524,23 @@ class LipschitzMonitor:
         self.n_trajectories += 1
 
     def spectral_norm(self) -> float:
-        """The critic's spectral-norm bound (``nan`` without a critic)."""
-        return float("nan") if self.critic is None else spectral_norm_bound(self.critic)
+        """The critic's spectral-norm bound (``nan`` without a critic).
+
+        The critic is ``critic`` when one was given, else the first Q-network of the
+        trainer's loss that :meth:`register` took in mode ``"spectral"``.
+        """
+        if self.critic is not None:
+            return spectral_norm_bound(self.critic)
+        if self._trainer_critic is None:
+            return float("nan")
+        network, params = self._trainer_critic
+        # The loss keeps the trained weights apart from the module, one set per Q-network.
+        first = params[0] if params.batch_dims else params
+        with first.to_module(network):
+            return spectral_norm_bound(network)
+
+    def _has_critic(self) -> bool:
+        return self.critic is not None or self._trainer_critic is not None
 
     def dim_names(self) -> list[str]:
         """Names of the dims of ``s_c``: the source dims, then ``"feature_<i>"``."""
@@ -518,10 +556,10 @@ class LipschitzMonitor:
         """The plain summary the feedback prompt reads.
 
         Returns:
-            ``{"values": [...], "names": [...], "source_dim": d, "mode": ...,
-            "n_trajectories": ..., "spectral_norm": ..., "tau": ..., "eps": ...,
-            "gamma": ...}``; ``values`` is empty before the first complete trajectory;
-            ``spectral_norm`` is ``nan`` without a critic.
+            The dict ``{"values", "names", "source_dim", "mode", "n_trajectories",
+            "spectral_norm", "tau", "eps", "gamma"}`` (``values`` and ``names`` lists
+            of the constants and their dims' names); ``values`` is empty before the
+            first complete trajectory; ``spectral_norm`` is ``nan`` without a critic.
         """
         values = [] if self.values is None else [float(v) for v in self.values]
         return {
@@ -536,12 +574,132 @@ class LipschitzMonitor:
             "gamma": self.gamma,
         }
 
+    def stats(self) -> dict[str, float]:
+        """The constants as flat scalars, named for a logger (``logger.log_metrics``).
+
+        One value per dimension of ``s_c``, ``"lipschitz/<state key>/<dim>"``: the
+        source dims by their names (``names``) or their index, the other keys' dims by
+        their index within the key (``"lipschitz/lesr_features/0"``); per state key the
+        largest and the mean constant, ``"lipschitz/max/<state key>"`` and
+        ``"lipschitz/mean/<state key>"``; ``"lipschitz/n_trajectories"``; and, when the
+        monitor has a critic, its bound ``"lipschitz/spectral_norm"``. Names hold only
+        letters, digits, ``_``, ``.`` and ``-`` between the slashes (CSV files,
+        TensorBoard tags and wandb keys alike). Before the first complete trajectory
+        only the count (and the bound) is there.
+
+        Returns:
+            ``{name: float}``, the same numbers as :meth:`summary`, dimension for
+            dimension in the order of ``summary()["values"]``.
+
+        Examples:
+            >>> from tensordict import TensorDict
+            >>> monitor = LipschitzMonitor(names=["x", "v"], eps=0.0)
+            >>> batch = TensorDict(
+            ...     {
+            ...         "source_state": torch.tensor([[0.0, 0.0], [1.0, 2.0], [3.0, 3.0]]),
+            ...         "lesr_features": torch.tensor([[0.0], [1.0], [2.0]]),
+            ...         "next": {
+            ...             "extrinsic_reward": torch.tensor([[0.0], [2.0], [3.0]]),
+            ...             "done": torch.tensor([[False], [False], [True]]),
+            ...         },
+            ...     },
+            ...     batch_size=[3],
+            ... )
+            >>> monitor.update(batch)
+            1
+            >>> monitor.stats()
+            {'lipschitz/n_trajectories': 1.0, 'lipschitz/source_state/x': 2.0, 'lipschitz/source_state/v': 1.0, 'lipschitz/max/source_state': 2.0, 'lipschitz/mean/source_state': 1.5, 'lipschitz/lesr_features/0': 2.0, 'lipschitz/max/lesr_features': 2.0, 'lipschitz/mean/lesr_features': 2.0}
+        """
+        out = {"lipschitz/n_trajectories": float(self.n_trajectories)}
+        if self.values is not None:
+            values = [float(v) for v in self.values]
+            start = 0
+            for key, labels in self._dim_labels(len(values)):
+                part = values[start : start + len(labels)]
+                start += len(labels)
+                for label, value in zip(labels, part, strict=True):
+                    out[f"lipschitz/{key}/{label}"] = value
+                out[f"lipschitz/max/{key}"] = max(part)
+                out[f"lipschitz/mean/{key}"] = math.fsum(part) / len(part)
+        if self._has_critic():
+            out["lipschitz/spectral_norm"] = self.spectral_norm()
+        return out
+
+    def _dim_labels(self, total: int) -> list[tuple[str, list[str]]]:
+        """Each state key's label and its dims' labels, in the order of ``s_c``."""
+        sizes = [(k, self._key_sizes[k]) for k in self.state_keys if k in self._key_sizes]
+        if sum(n for _, n in sizes) != total:  # restored from a state dict without sizes
+            d = min(self.source_dim or total, total)
+            sizes = [(self.state_keys[0], d)]
+            if total > d:
+                sizes.append(
+                    (self.state_keys[1] if len(self.state_keys) > 1 else "rest", total - d)
+                )
+        names = self.names or []
+        out, start = [], 0
+        for index, (key, size) in enumerate(sizes):
+            if len(names) == total:  # every dim named
+                given = names[start : start + size]
+            elif index == 0:  # the source dims
+                given = names[:size]
+            else:
+                given = []
+            labels: list[str] = []
+            for j in range(size):
+                label = _label(given[j]) if j < len(given) else ""
+                if not label or label in labels:
+                    label = str(j) if not label else f"{label}_{j}"
+                labels.append(label)
+            out.append((_label(key), labels))
+            start += size
+        return out
+
+    def __call__(self, batch: TensorDictBase) -> None:
+        self.update(batch)
+
+    def _log_stats(self, batch: TensorDictBase | None = None) -> dict[str, float]:
+        return self.stats()
+
+    def register(self, trainer: Any, name: str = "lipschitz_monitor") -> None:
+        """Registers the monitor on a torchrl ``Trainer``, as torchrl's own hooks do.
+
+        The monitor reads every collected batch (``"batch_process"``, before the
+        trainer's replay buffer sees it) and returns :meth:`stats` after the
+        optimization steps (``"post_steps_log"``), which the trainer logs through its
+        logger (every ``log_interval`` frames, at the trainer's frame count). It is
+        also a trainer module under ``name``: the trainer's ``state_dict`` and
+        checkpoints hold its :meth:`state_dict`. In mode ``"spectral"`` without a
+        ``critic``, the first Q-network of the trainer's loss (``qvalue_network``, as
+        TD3 and SAC have) is the critic whose bound is logged. A trainer that collects
+        asynchronously passes no batch to its hooks: feed the monitor from the
+        collector there (:meth:`attach`).
+
+        Args:
+            trainer: a ``torchrl.trainers.Trainer`` (``TD3Trainer``, ``SACTrainer``...).
+            name: the module name in the trainer.
+
+        Examples:
+            >>> monitor = LipschitzMonitor(names=[d.name for d in task.dims])  # doctest: +SKIP
+            >>> monitor.register(trainer)  # doctest: +SKIP
+            >>> trainer.train()  # the logger's files hold lipschitz/...  # doctest: +SKIP
+        """
+        if self.mode == "spectral" and self.critic is None:
+            loss = getattr(trainer, "loss_module", None)
+            network = getattr(loss, "qvalue_network", None)
+            params = getattr(loss, "qvalue_network_params", None)
+            if isinstance(network, torch.nn.Module) and isinstance(params, TensorDictBase):
+                self._trainer_critic = (network, params)
+        trainer.register_module(name, self)
+        trainer.register_op("batch_process", self)
+        trainer.register_op("post_steps_log", self._log_stats)
+
     def state_dict(self) -> dict[str, Any]:
         """Running values and counters (trajectories still in progress are not kept)."""
         return {
             "values": None if self.values is None else self.values.clone(),
             "n_trajectories": self.n_trajectories,
             "source_dim": self.source_dim,
+            "key_sizes": dict(self._key_sizes),
             "mode": self.mode,
             "tau": self.tau,
             "eps": self.eps,
@@ -562,6 +720,7 @@ class LipschitzMonitor:
         self.values = None if values is None else torch.as_tensor(values, dtype=torch.float64)
         self.n_trajectories = int(state.get("n_trajectories", 0))
         self.source_dim = int(state.get("source_dim", 0))
+        self._key_sizes = dict(state.get("key_sizes", {}))
         self.tau = float(state.get("tau", self.tau))
         self.eps = float(state.get("eps", self.eps))
         self.gamma = float(state.get("gamma", self.gamma))
