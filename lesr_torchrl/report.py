@@ -54,6 +54,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
         run_dir: a run directory written by ``lesr run``.
 
     Returns:
+        The dict
         ``{"config", "iterations": [[candidate dict, ...], ...], "best", "final",
         "final_curves": {"best": [[(step, score), ...] per seed], "baseline": ...},
         "offline"}``.

@@ -1,7 +1,7 @@
 """The offline proposer: answers LESR requests without any LLM or network.
 
-It writes answers in the form an LLM does (a short prose analysis and one
-```` ```python ```` block defining ``revise_state`` and ``intrinsic_reward``), built
+It writes answers in the form an LLM does (a short prose analysis and one fenced
+``python`` block defining ``revise_state`` and ``intrinsic_reward``), built
 from the task's per-dimension metadata (:class:`~lesr_torchrl.tasks.StateDim` kind
 tags, groups and goal pairs). Every answer starts with :data:`OFFLINE_MARKER`, so
 no report can pass it off as an LLM's work.

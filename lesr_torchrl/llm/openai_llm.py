@@ -51,8 +51,9 @@ class OpenAILLM(RemoteLLM):
         model: model name the server knows (``LESR_MODEL`` by default); required.
         base_url: the server's ``/v1`` root (``OPENAI_BASE_URL`` by default).
         api_key: ``OPENAI_API_KEY`` by default; local servers accept any string.
-        max_tokens, temperature, timeout, max_retries, retry_base_s, retry_cap_s,
-        max_retry_after_s, max_concurrency, max_llm_tokens, transcript, tokens_used: as
+        max_tokens: this and ``temperature``, ``timeout``, ``max_retries``,
+            ``retry_base_s``, ``retry_cap_s``, ``max_retry_after_s``,
+            ``max_concurrency``, ``max_llm_tokens``, ``transcript``, ``tokens_used``: as
             for :class:`~lesr_torchrl.llm._common.RemoteLLM`, with the defaults of
             :class:`~lesr_torchrl.llm.anthropic_llm.AnthropicLLM` (but temperature
             defaults to 1.0 here, which servers accept).

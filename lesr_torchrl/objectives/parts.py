@@ -207,8 +207,8 @@ def make_parts(
         gamma: discount.
         tau, policy_noise, noise_clip, expl_noise, policy_delay, loss: TD3's (``tau``
             SAC's too); see :func:`~lesr_torchrl.objectives.make_td3`.
-        gae_lambda, clip_epsilon, entropy_coef, ppo_epochs, ppo_minibatch,
-            max_grad_norm: PPO's; see :func:`~lesr_torchrl.objectives.make_ppo`.
+        gae_lambda, clip_epsilon, entropy_coef, ppo_epochs, ppo_minibatch, max_grad_norm:
+            PPO's; see :func:`~lesr_torchrl.objectives.make_ppo`.
 
     Examples:
         >>> from torchrl.data import Bounded

@@ -77,6 +77,7 @@ class SuccessRule:
         - ``"abs_reward_above"``: success when ``|r| > threshold`` (AdroitHandDoor:
           0.9 * 20, AdroitHandHammer: 0.9 * 25).
         - ``"info"``: success when ``info[info_key]`` is truthy (AntMaze: ``"success"``).
+
     ``terminate``: the episode ends at the first success (the paper's rule).
     """
 
