@@ -251,3 +251,38 @@ def test_intrinsic_reward_follows_rnd_transforms_convention(code):
             td["next", "extrinsic_reward"] + w * td["next", "intrinsic_reward"],
         )
     assert np.isclose(w, 0.02)
+
+
+def test_the_replay_buffer_page_runs_as_written(monkeypatch):
+    import re
+
+    text = (ROOT / "docs" / "howto" / "replay-buffer.md").read_text(encoding="utf-8")
+    snippet = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    monkeypatch.chdir(ROOT)
+    scope: dict = {}
+    exec(compile(snippet, "replay-buffer.md", "exec"), scope)
+    batch = scope["batch"]
+    assert batch["joint_state"].shape == (32, 18) and batch["next", "joint_state"].shape == (32, 18)
+    assert "observation" not in batch.keys() and "observation" in scope["raw"].keys()
+
+
+def test_two_pairs_read_one_stream_of_raw_experience(code):
+    """One storage of raw transitions, one buffer per chain: each reads its own joint
+    state and rewards, equal to its env's."""
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    torch.manual_seed(0)
+    raw = make_base_env(HOPPER, seed=0).rollout(20, break_when_any_done=False)
+    storage = LazyTensorStorage(50)
+    chains = {
+        "pair": lesr_transforms(HOPPER, code),
+        "baseline": lesr_transforms(HOPPER, None, mode="baseline"),
+    }
+    buffers = {k: ReplayBuffer(storage=storage, transform=t) for k, t in chains.items()}
+    buffers["pair"].extend(raw)
+    pair, baseline = buffers["pair"][:], buffers["baseline"][:]
+    assert pair["joint_state"].shape == (20, D + N) and baseline["joint_state"].shape == (20, D)
+    torch.testing.assert_close(pair["joint_state"][:, :D], baseline["joint_state"])
+    torch.testing.assert_close(pair["next", "extrinsic_reward"], baseline["next", "reward"])
+    assert baseline["next", "intrinsic_reward"].abs().sum() == 0
+    assert pair["next", "intrinsic_reward"].abs().sum() > 0
