@@ -81,14 +81,16 @@ def test_the_users_pytest_example_passes():
     cmd += [str(EXAMPLES / "test_my_pair.py")]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=380, env=_env(), cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:]
-    assert "4 passed" in proc.stdout
+    # 4 tests of the pair, the 11 checks of torchrl's transform contract, check_pair.
+    assert "16 passed" in proc.stdout
 
 
 def test_the_pair_example_runs_as_a_script_and_says_so():
     cmd = [sys.executable, str(EXAMPLES / "test_my_pair.py")]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=_env(), cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:]
-    assert "test_the_checker_accepts_the_pair PASSED" in proc.stdout and "4 passed" in proc.stdout
+    assert "test_the_checker_accepts_the_pair PASSED" in proc.stdout and "16 passed" in proc.stdout
+    assert "test_torchrls_transform_contract[transform_rb] PASSED" in proc.stdout
 
 
 def test_td3_script_help_is_fast_and_shows_defaults():

@@ -249,11 +249,30 @@ def test_check_pair_on_a_users_pair_and_a_rejected_one():
         check_pair("Swimmer-v5", code, checks=["transform_rbb"])
 
 
-def test_forward_leaves_its_input_untouched(hopper_code):
+def test_forward_returns_the_result_and_leaves_its_input_as_it_was(hopper_code):
+    """A full replay buffer hands its storage itself to the transform on ``rb[:]``: the
+    stored raw observation and reward must survive the reading."""
     raw = make_base_env(HOPPER).rollout(3)
-    keep = raw.clone()
     for fused in (True, False):
-        out = lesr_transforms(HOPPER, hopper_code, fused=fused)(raw)
+        data = raw.clone()
+        out = lesr_transforms(HOPPER, hopper_code, fused=fused)(data)
         assert "joint_state" in out.keys() and ("next", "joint_state") in out.keys(True)
-        assert (raw == keep).all() and set(raw.keys(True)) == set(keep.keys(True))
+        assert "observation" not in out.keys() and ("next", "observation") not in out.keys(True)
+        assert set(data.keys(True)) == set(raw.keys(True)) and (data == raw).all()
     assert isinstance(out, TensorDict)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_chain_on_a_cuda_env(hopper_code):
+    """The same contract with the env's tensors on the GPU (the candidate's functions
+    run on the CPU; their outputs land on the env's device)."""
+    for fused in (True, False):
+        contract = TransformContract(
+            lambda: make_base_env(HOPPER, device="cuda"),
+            lambda f=fused: lesr_transforms(HOPPER, hopper_code, fused=f),
+            env_only_keys=EPISODE_KEYS,
+            atol=1e-6,
+        )
+        td = contract.single_trans_env_check()
+        assert td["joint_state"].device.type == "cuda"
+        contract.transform_rb()

@@ -104,7 +104,7 @@ def test_plain_tensordict_forward():
     assert td["lesr_features"].dtype == torch.float32
     r = IntrinsicReward(lambda u: u[..., -1], intrinsic_weight=0.1, batched=True)
     td["next"] = TensorDict(reward=torch.tensor([[1.0], [-1.0]]), batch_size=[2])
-    r(td)
+    td = r(td)  # forward returns the result; the input stays as it was
     assert td["next", "intrinsic_reward"].tolist() == [[2.0], [8.0]]
     torch.testing.assert_close(td["next", "reward"], torch.tensor([[1.2], [-0.2]]))
     assert td["next", "extrinsic_reward"].tolist() == [[1.0], [-1.0]]
@@ -349,7 +349,7 @@ def test_collector_replay_buffer_and_monitor(swimmer):
     assert sample["joint_state"].shape == (16, task.source_dim + 2)
     again = sample.clone()
     again["next", "reward"] = again["next", "extrinsic_reward"].clone()
-    IntrinsicReward(
+    again = IntrinsicReward(
         lambda u: -u[..., -2] + 0.5 * u[..., -1],
         intrinsic_weight=task.intrinsic_weight,
         batched=True,

@@ -230,7 +230,8 @@ class LesrTransform(Transform):
         """Applies the chain to a transition tensordict (a replay buffer's sample, a
         module's input): the states of the root (``s_t``) and of ``"next"``
         (``s_t+1``), each where it holds the observation, then the rewards of
-        ``"next"`` (no episode sums: a sampled transition does not carry its episode)."""
+        ``"next"`` (no episode sums: a sampled transition does not carry its episode),
+        in a shallow copy of ``tensordict`` (see :func:`~lesr_torchrl.transforms.state.on_states`)."""
         tensordict = on_states(tensordict, self._obs_keys, lambda td: self._observe(td, td.set))
         next_td = tensordict.get("next", None)
         if next_td is not None and self._reward_key in next_td.keys():

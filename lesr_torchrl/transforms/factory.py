@@ -293,7 +293,7 @@ class _StockTaskChain(_TaskCheck, Compose):
     the fused chain does: both states of a transition revised (torchrl's
     ``CatTensors`` reads one level, so it runs on each), the step rewards written, and
     no episode sums (``RewardSum`` sums along a trajectory, which a sampled transition
-    is not).
+    is not), in a shallow copy: the input is not changed.
     """
 
     # The parent RewardSum reads its reward spec from, where torchrl's fails.

@@ -276,7 +276,8 @@ class IntrinsicReward(Transform):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Applies the transform to a transition tensordict (root ``s_t``, ``"next"``
         ``s_t+1`` and ``r``): ``state_key`` at both levels, then the three rewards, in a
-        shallow copy of ``tensordict``."""
+        shallow copy (the input is not changed; see
+        :func:`~lesr_torchrl.transforms.state.on_states`)."""
         tensordict = tensordict.clone(recurse=False)
         if self._caller is not None and self._in_key in tensordict.keys():
             self._observe(tensordict)

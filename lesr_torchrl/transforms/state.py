@@ -18,16 +18,17 @@ __all__ = ["SourceState", "StateRepresentation", "on_states"]
 def on_states(
     tensordict: TensorDictBase, keys: Sequence[str], call: Callable[[TensorDictBase], object]
 ) -> TensorDictBase:
-    """Runs ``call`` on each state a transition tensordict holds: the root (``s_t``) and
-    ``"next"`` (``s_t+1``), each when it has ``keys``; a tensordict holding neither is
-    handed to ``call`` as it is (so its error names the missing key).
+    """Runs ``call`` on each state of a shallow copy of a transition tensordict: the
+    root (``s_t``) and ``"next"`` (``s_t+1``), each when it has ``keys``; a tensordict
+    holding neither is handed to ``call`` as it is (so its error names the missing key).
+    Returns the copy; ``tensordict`` itself is not changed.
 
     What a transform's ``forward`` does here: in a replay buffer or a module, the state
-    it revises is at both levels of a transition. Returns a shallow copy of
-    ``tensordict`` with the new entries; ``tensordict`` itself is not changed.
+    it revises is at both levels of a transition. The copy because a full replay buffer
+    hands its storage itself to its transform on ``rb[:]`` (torchrl 0.14): written in
+    place, the stored raw observation would be deleted and the stored reward replaced
+    by the training reward.
     """
-    # A shallow copy: a replay buffer may hand over its storage itself (``rb[:]``),
-    # whose raw observation must outlive the reading.
     tensordict = tensordict.clone(recurse=False)
     done = False
     for td in (tensordict, tensordict.get("next", None)):
@@ -103,7 +104,8 @@ class SourceState(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """The source state of a tensordict: of the root and of ``"next"``, each where
-        it has the observation (a transition in a replay buffer has both)."""
+        it has the observation (a transition in a replay buffer has both), in a shallow
+        copy (see :func:`on_states`)."""
         return on_states(tensordict, self.in_keys, self._call)
 
     def _reset(
