@@ -173,3 +173,18 @@ def test_the_check_follows_the_chain_where_it_is_put():
             SerialEnv(2, lambda: GymEnv("Walker2d-v5")),
             lesr_transforms(jump, None, mode="baseline"),
         )
+
+
+def test_every_python_block_of_the_torchrl_section_runs_in_order(monkeypatch):
+    """The section's blocks build on each other (the env, then the replay buffer, then
+    the testing helper): run as a user pastes them, one after the other."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    start = text.index("## In your own TorchRL script")
+    section = text[start : text.index("\n## ", start + 1)]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) >= 3
+    monkeypatch.chdir(ROOT)
+    scope: dict = {}
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"README.md block {i}", "exec"), scope)
+    assert scope["rb"].sample(4)["next", "joint_state"].shape == (4, 18)
