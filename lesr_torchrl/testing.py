@@ -110,6 +110,23 @@ class TransformContract:
     mp_start_method: str | None = None
     atol: float = 0.0
 
+    def __post_init__(self) -> None:
+        # A transform belongs to one env, so each check builds its own: the contract
+        # takes what builds them, not a built env or transform.
+        for name, value, kind in (
+            ("make_env", self.make_env, EnvBase),
+            ("make_transform", self.make_transform, Transform),
+        ):
+            if isinstance(value, kind) or not callable(value):
+                raise TypeError(
+                    f"{name} must build a fresh {kind.__name__} on each call (a function or "
+                    f"class, e.g. lambda: ...), not {type(value).__name__}"
+                )
+        for name in ("steps", "num_envs"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
     # -- the env checks ------------------------------------------------------------
     def _transformed(self) -> TransformedEnv:
         return TransformedEnv(self.make_env(), self.make_transform())

@@ -276,3 +276,25 @@ def test_the_chain_on_a_cuda_env(hopper_code):
         td = contract.single_trans_env_check()
         assert td["joint_state"].device.type == "cuda"
         contract.transform_rb()
+
+
+def test_wrong_inputs_are_one_line_errors(hopper_code):
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    with pytest.raises(TypeError, match="make_env must build a fresh EnvBase"):
+        TransformContract(make_base_env(HOPPER), SourceState)
+    with pytest.raises(TypeError, match="make_transform must build a fresh Transform"):
+        TransformContract(ContinuousActionVecMockEnv, SourceState())
+    with pytest.raises(ValueError, match="steps must be an int >= 1"):
+        TransformContract(ContinuousActionVecMockEnv, SourceState, steps=0)
+    # The LESR env's transitions in a buffer whose transform is the chain: they hold no
+    # raw observation; the error says what to store instead.
+    env = TransformedEnv(make_base_env(HOPPER), lesr_transforms(HOPPER, hopper_code))
+    for fused in (True, False):
+        rb = ReplayBuffer(
+            storage=LazyTensorStorage(10),
+            transform=lesr_transforms(HOPPER, hopper_code, fused=fused),
+        )
+        rb.extend(env.rollout(3))
+        with pytest.raises(KeyError, match="store the transitions of make_base_env"):
+            rb.sample(2)

@@ -29,7 +29,12 @@ from lesr_torchrl.transforms._internals import (
     rebuild_parent,
 )
 from lesr_torchrl.transforms.reward import IntrinsicReward, reward_shaped
-from lesr_torchrl.transforms.state import SourceState, StateRepresentation, on_states
+from lesr_torchrl.transforms.state import (
+    SourceState,
+    StateRepresentation,
+    missing_observation,
+    on_states,
+)
 
 __all__ = ["LesrCompose", "LesrTransform"]
 
@@ -120,15 +125,14 @@ class LesrTransform(Transform):
         if not self._parts:
             value = get(self._obs_keys[0], None)
             if value is None:
-                raise KeyError(
-                    f"SourceState: no {self._obs_keys[0]!r} (the observation) in the "
-                    f"tensordict; it has {sorted(map(str, td.keys()))}"
-                )
+                raise missing_observation(td, self._obs_keys[0])
             src = _numpy(value).astype(np.float32)
         else:
             values = []
             for key, index in self._parts:
-                value = td.get(key)
+                value = td.get(key, None)
+                if value is None:
+                    raise missing_observation(td, key)
                 part = _numpy(value)
                 values.append(part if index is None else part[..., index])
             # Concatenating before the cast gives the same float32 values.

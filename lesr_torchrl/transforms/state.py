@@ -12,7 +12,7 @@ from torchrl.envs.transforms import Transform
 
 from lesr_torchrl.transforms._functions import FunctionCaller
 
-__all__ = ["SourceState", "StateRepresentation", "on_states"]
+__all__ = ["SourceState", "StateRepresentation", "missing_observation", "on_states"]
 
 
 def on_states(
@@ -86,10 +86,10 @@ class SourceState(Transform):
 
     def _source(self, td: TensorDictBase) -> torch.Tensor:
         if not self.parts:
-            return td.get(self.in_keys[0]).to(torch.float32)
+            return _observation(td, self.in_keys[0]).to(torch.float32)
         values = []
         for (key, _), index in zip(self.parts, self._index, strict=True):
-            value = td.get(key)
+            value = _observation(td, key)
             if index is not None:
                 value = value.index_select(-1, index.to(value.device))
             values.append(value.to(torch.float32))
@@ -131,6 +131,23 @@ class SourceState(Transform):
             for key in self.in_keys:
                 del observation_spec[key]
         return observation_spec
+
+
+def missing_observation(td: TensorDictBase, key: str) -> KeyError:
+    """The one-line error for a tensordict without the observation the chain reads."""
+    have = ", ".join(sorted(str(k) for k in td.keys())) or "no entry"
+    return KeyError(
+        f"no {key!r} (the task's raw observation) in the tensordict (it has {have}); the "
+        f"LESR chain reads the base env's observation: in a replay buffer, store the "
+        f"transitions of make_base_env(task), not those of the LESR env"
+    )
+
+
+def _observation(td: TensorDictBase, key: str) -> torch.Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise missing_observation(td, key)
+    return value
 
 
 def _cat_specs(specs, batch_shape: torch.Size):
