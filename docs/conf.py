@@ -14,15 +14,12 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import inspect
-import logging
 import os
 import pkgutil
 import sys
 from pathlib import Path
 
-from docutils import nodes
 from sphinx.ext.autodoc.mock import mock
-from sphinx.util.logging import WarningStreamHandler, get_node_location
 
 __all__: list[str] = []
 
