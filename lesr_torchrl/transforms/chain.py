@@ -109,7 +109,6 @@ class LesrTransform(Transform):
         self._features_key = representation.features_key
         self._joint_key = representation.joint_key
         self._intrinsic_reward = reward._caller
-        self._in_key = reward._in_key
         self._state_key = reward.state_key
         self._intrinsic_weight = reward.intrinsic_weight
         self._extrinsic_weight = reward.extrinsic_weight
