@@ -1,28 +1,29 @@
 """A pair of LESR functions for Hopper-v5, written by hand in the form an LLM answers.
 
-``s`` is the 11-dim Hopper-v5 observation: torso height, torso / thigh / leg / foot
-angles, torso x and z velocity, and the four angular velocities. The features follow
-the paper's Hopper categories (appendix "Semantic Analysis"): cosine and sine of the
-torso angle and of the absolute foot angle (c1), the joint angles relative to the
-torso (c2), and a kinetic-energy proxy (c3). Only numpy and math may be imported;
-the checker runs the pair restricted (``lesr check --task Hopper-v5 --code
-examples/hopper_pair.py``).
+``s`` is the 11-dim Hopper-v5 observation: torso height and angle, thigh, leg and foot
+joint angles, torso x/z velocity, torso angular velocity, then the three joint angular
+velocities. The features follow the paper's Hopper categories (appendix "Semantic
+Analysis"): how upright the torso is, how far it sits from its standing height, the
+foot's angle relative to the torso, and a kinetic-energy proxy of the torso.
+Only numpy and math may be imported; the checker runs the pair restricted.
 """
 
 import numpy as np
 
+STANDING_HEIGHT = 1.25  # torso height of Hopper-v5's initial pose
+
 
 def revise_state(s):
     s = np.asarray(s, dtype=np.float64)
-    foot = s[1] + s[2] + s[3] + s[4]  # absolute angle of the foot
-    trig = np.array([np.cos(s[1]), np.sin(s[1]), np.cos(foot), np.sin(foot)])  # c1
-    relative = np.array([s[2] - s[1], s[3] - s[2], s[4] - s[3]])  # c2
-    kinetic = np.array([0.5 * (s[5] ** 2 + s[6] ** 2) + 0.05 * float(np.sum(s[7:11] ** 2))])  # c3
-    return np.concatenate([s, trig, relative, kinetic])
+    upright = np.cos(s[1])  # 1 when the torso is vertical
+    height_error = s[0] - STANDING_HEIGHT
+    foot_to_torso = s[2] + s[3] + s[4]  # chain of joint angles down to the foot
+    kinetic = 0.5 * (s[5] ** 2 + s[6] ** 2) + 0.5 * s[7] ** 2
+    return np.concatenate([s, [upright, height_error, foot_to_torso, kinetic]])
 
 
 def intrinsic_reward(updated_s):
-    upright = updated_s[11]  # cos of the torso angle: standing up
-    height = updated_s[0]
     forward = updated_s[5]
-    return float(0.5 * upright + 0.5 * min(height, 1.3) + 0.1 * forward)
+    upright = updated_s[11]
+    height_error = updated_s[12]
+    return float(forward + 0.5 * upright - abs(height_error))

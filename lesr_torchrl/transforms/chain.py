@@ -29,7 +29,12 @@ from lesr_torchrl.transforms._internals import (
     rebuild_parent,
 )
 from lesr_torchrl.transforms.reward import IntrinsicReward, reward_shaped
-from lesr_torchrl.transforms.state import SourceState, StateRepresentation, on_states
+from lesr_torchrl.transforms.state import (
+    SourceState,
+    StateRepresentation,
+    missing_observation,
+    on_states,
+)
 
 __all__ = ["LesrCompose", "LesrTransform"]
 
@@ -104,7 +109,6 @@ class LesrTransform(Transform):
         self._features_key = representation.features_key
         self._joint_key = representation.joint_key
         self._intrinsic_reward = reward._caller
-        self._in_key = reward._in_key
         self._state_key = reward.state_key
         self._intrinsic_weight = reward.intrinsic_weight
         self._extrinsic_weight = reward.extrinsic_weight
@@ -120,15 +124,14 @@ class LesrTransform(Transform):
         if not self._parts:
             value = get(self._obs_keys[0], None)
             if value is None:
-                raise KeyError(
-                    f"SourceState: no {self._obs_keys[0]!r} (the observation) in the "
-                    f"tensordict; it has {sorted(map(str, td.keys()))}"
-                )
+                raise missing_observation(td, self._obs_keys[0])
             src = _numpy(value).astype(np.float32)
         else:
             values = []
             for key, index in self._parts:
-                value = td.get(key)
+                value = td.get(key, None)
+                if value is None:
+                    raise missing_observation(td, key)
                 part = _numpy(value)
                 values.append(part if index is None else part[..., index])
             # Concatenating before the cast gives the same float32 values.
@@ -230,7 +233,8 @@ class LesrTransform(Transform):
         """Applies the chain to a transition tensordict (a replay buffer's sample, a
         module's input): the states of the root (``s_t``) and of ``"next"``
         (``s_t+1``), each where it holds the observation, then the rewards of
-        ``"next"`` (no episode sums: a sampled transition does not carry its episode)."""
+        ``"next"`` (no episode sums: a sampled transition does not carry its episode),
+        in a shallow copy of ``tensordict`` (see :func:`~lesr_torchrl.transforms.state.on_states`)."""
         tensordict = on_states(tensordict, self._obs_keys, lambda td: self._observe(td, td.set))
         next_td = tensordict.get("next", None)
         if next_td is not None and self._reward_key in next_td.keys():

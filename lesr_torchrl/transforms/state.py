@@ -12,22 +12,23 @@ from torchrl.envs.transforms import Transform
 
 from lesr_torchrl.transforms._functions import FunctionCaller
 
-__all__ = ["SourceState", "StateRepresentation", "on_states"]
+__all__ = ["SourceState", "StateRepresentation", "missing_observation", "on_states"]
 
 
 def on_states(
     tensordict: TensorDictBase, keys: Sequence[str], call: Callable[[TensorDictBase], object]
 ) -> TensorDictBase:
-    """Runs ``call`` on each state a transition tensordict holds: the root (``s_t``) and
-    ``"next"`` (``s_t+1``), each when it has ``keys``; a tensordict holding neither is
-    handed to ``call`` as it is (so its error names the missing key).
+    """Runs ``call`` on each state of a shallow copy of a transition tensordict: the
+    root (``s_t``) and ``"next"`` (``s_t+1``), each when it has ``keys``; a tensordict
+    holding neither is handed to ``call`` as it is (so its error names the missing key).
+    Returns the copy; ``tensordict`` itself is not changed.
 
     What a transform's ``forward`` does here: in a replay buffer or a module, the state
-    it revises is at both levels of a transition. Returns a shallow copy of
-    ``tensordict`` with the new entries; ``tensordict`` itself is not changed.
+    it revises is at both levels of a transition. The copy because a full replay buffer
+    hands its storage itself to its transform on ``rb[:]`` (torchrl 0.14): written in
+    place, the stored raw observation would be deleted and the stored reward replaced
+    by the training reward.
     """
-    # A shallow copy: a replay buffer may hand over its storage itself (``rb[:]``),
-    # whose raw observation must outlive the reading.
     tensordict = tensordict.clone(recurse=False)
     done = False
     for td in (tensordict, tensordict.get("next", None)):
@@ -85,10 +86,10 @@ class SourceState(Transform):
 
     def _source(self, td: TensorDictBase) -> torch.Tensor:
         if not self.parts:
-            return td.get(self.in_keys[0]).to(torch.float32)
+            return _observation(td, self.in_keys[0]).to(torch.float32)
         values = []
         for (key, _), index in zip(self.parts, self._index, strict=True):
-            value = td.get(key)
+            value = _observation(td, key)
             if index is not None:
                 value = value.index_select(-1, index.to(value.device))
             values.append(value.to(torch.float32))
@@ -103,7 +104,8 @@ class SourceState(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """The source state of a tensordict: of the root and of ``"next"``, each where
-        it has the observation (a transition in a replay buffer has both)."""
+        it has the observation (a transition in a replay buffer has both), in a shallow
+        copy (see :func:`on_states`)."""
         return on_states(tensordict, self.in_keys, self._call)
 
     def _reset(
@@ -129,6 +131,23 @@ class SourceState(Transform):
             for key in self.in_keys:
                 del observation_spec[key]
         return observation_spec
+
+
+def missing_observation(td: TensorDictBase, key: str) -> KeyError:
+    """The one-line error for a tensordict without the observation the chain reads."""
+    have = ", ".join(sorted(str(k) for k in td.keys())) or "no entry"
+    return KeyError(
+        f"no {key!r} (the task's raw observation) in the tensordict (it has {have}); the "
+        f"LESR chain reads the base env's observation: in a replay buffer, store the "
+        f"transitions of make_base_env(task), not those of the LESR env"
+    )
+
+
+def _observation(td: TensorDictBase, key: str) -> torch.Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise missing_observation(td, key)
+    return value
 
 
 def _cat_specs(specs, batch_shape: torch.Size):
