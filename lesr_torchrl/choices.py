@@ -2,8 +2,10 @@
 
 Each is a ``Literal`` type (what dataclass fields are annotated with, so the CLI's
 flags take their choices from it) and the tuple of its values (what validation and
-messages read). The algorithms are not here: they are a registry
-(:mod:`lesr_torchrl.algorithms`), open to new ones.
+messages read). The lists open to new entries are registries instead: the algorithms
+(:mod:`lesr_torchrl.algorithms`), the LLM backends (:mod:`lesr_torchrl.llm`), the
+feedback modes (:mod:`lesr_torchrl.prompts.feedback`) and the search's schedules
+(:mod:`lesr_torchrl.search.schedules`).
 
 Examples:
     >>> "no_state" in MODES, "baseline" in CANDIDATE_MODES
@@ -17,24 +19,20 @@ from typing import Literal, get_args
 __all__ = [
     "CANDIDATE_MODES",
     "EXECUTORS",
-    "FEEDBACKS",
     "FINAL_BUDGETS",
     "LIPSCHITZ_MODES",
     "LOGGERS",
     "LOSSES",
     "METHODS",
     "MODES",
-    "SCHEDULES",
     "CandidateMode",
     "ExecutorName",
-    "Feedback",
     "FinalBudget",
     "LipschitzMode",
     "LoggerName",
     "LossImpl",
     "Method",
     "Mode",
-    "Schedule",
 ]
 
 # The LESR chain's modes (transforms): what the policy reads, whether r_i is added.
@@ -43,10 +41,6 @@ Mode = Literal["lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_sourc
 CandidateMode = Literal["lesr", "no_intrinsic", "no_state", "intrinsic_only", "drop_source"]
 # The LipschitzMonitor's modes.
 LipschitzMode = Literal["reward", "return", "spectral"]
-# What the LLM is shown after an iteration.
-Feedback = Literal["lipschitz", "return", "spectral", "none"]
-# How a search's iteration trains its candidates.
-Schedule = Literal["full", "halving"]
 Method = Literal["lesr", "eureka"]
 ExecutorName = Literal["local", "ray", "inline"]
 FinalBudget = Literal["same", "equal"]
@@ -57,8 +51,6 @@ LoggerName = Literal["csv", "tensorboard", "wandb", "none"]
 MODES: tuple[str, ...] = get_args(Mode)
 CANDIDATE_MODES: tuple[str, ...] = get_args(CandidateMode)
 LIPSCHITZ_MODES: tuple[str, ...] = get_args(LipschitzMode)
-FEEDBACKS: tuple[str, ...] = get_args(Feedback)
-SCHEDULES: tuple[str, ...] = get_args(Schedule)
 METHODS: tuple[str, ...] = get_args(Method)
 EXECUTORS: tuple[str, ...] = get_args(ExecutorName)
 FINAL_BUDGETS: tuple[str, ...] = get_args(FinalBudget)

@@ -69,6 +69,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
     if config is None:
         raise FileNotFoundError(f"{run_dir} holds no run (no {rundir.CONFIG})")
     iterations, races = [], []
+    schedule = _schedule_of(config)
     for it_dir in rundir.iteration_dirs(run_dir):
         cands = []
         for c_dir in rundir.candidate_dirs(it_dir):
@@ -108,7 +109,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
                 )
             cands.append(cand)
         iterations.append(cands)
-        races.append(_read(it_dir / rundir.RACE))
+        races.append(schedule.read_record(it_dir) if schedule is not None else None)
     best_dir = rundir.best_dir(run_dir)
     best = _read(best_dir / rundir.SUMMARY)
     if best is not None and (best_dir / rundir.CODE).exists():
@@ -132,6 +133,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
         "config": config,
         "iterations": iterations,
         "races": races,
+        "schedule": schedule,
         "best": best,
         "final": final,
         "final_curves": curves,
@@ -285,13 +287,23 @@ def _cost_line(final: dict[str, Any], name: str) -> str:
     )
 
 
-def _schedule(cfg: dict[str, Any], races: list[dict[str, Any] | None]) -> str:
-    if cfg.get("schedule", "full") != "halving":
-        return "full (every candidate N_small steps)"
-    budgets = next((r["budgets"] for r in races if r and r.get("budgets")), None)
-    if not budgets:
-        return f"halving (eta {cfg.get('eta')}, {cfg.get('rungs')} rungs)"
-    return f"halving (eta {cfg.get('eta')}; rungs end at {', '.join(f'{b:,}' for b in budgets)})"
+def _schedule_of(cfg: dict[str, Any]) -> Any:
+    """The run's schedule object, or ``None`` for a schedule not registered in this
+    process (a plug-in not loaded): the report then names it without its details."""
+    from lesr_torchrl.search import SearchConfig
+    from lesr_torchrl.search.schedules import make_schedule
+
+    try:
+        return make_schedule(SearchConfig.from_dict(cfg))
+    except (TypeError, ValueError, KeyError):
+        return None
+
+
+def _schedule_text(info: dict[str, Any]) -> str:
+    schedule = info.get("schedule")
+    if schedule is None:
+        return f"{info['config'].get('schedule', 'full')} (not registered in this process)"
+    return schedule.settings_text(info["races"])
 
 
 def _markdown(info: dict[str, Any], plots: list[str]) -> str:
@@ -329,12 +341,13 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
         f"| mode | {cfg.get('mode')} |",
         f"| intrinsic weight w | {cfg.get('intrinsic_weight') or 'task default'} |",
         f"| executor | {cfg.get('executor')} |",
-        f"| schedule | {_schedule(cfg, info['races'])} |",
+        f"| schedule | {_schedule_text(info)} |",
         "",
         "## Iterations",
         "",
     ]
     best = info["best"] or {}
+    schedule, n_small = info.get("schedule"), int(cfg.get("n_small") or 0)
     for it, cands in enumerate(info["iterations"]):
         lines += [
             f"### Iteration {it}",
@@ -354,22 +367,16 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
             )
             feats = "" if c.get("n_features") is None else str(c["n_features"])
             steps = "" if c.get("steps") is None else f"{int(c['steps']):,}"
-            if race and c["status"] == "ok" and int(c.get("steps") or 0) < int(cfg["n_small"]):
-                steps += " (stopped by the race)"
+            stopped_by = schedule.stopped_by if schedule is not None else ""
+            if stopped_by and c["status"] == "ok" and int(c.get("steps") or 0) < n_small:
+                steps += f" (stopped by {stopped_by})"
             lines.append(
                 f"| {c['sample']}{mark} | {c['status']} | {_num(c['score'])} | {feats} | "
                 f"{worst} | {smooth} | {steps} |"
             )
-        if race:
-            rungs = "; ".join(
-                f"to step {r['budget']:,}: {len(r['entered'])} trained, "
-                + (f"{len(r['continued'])} continued" if r["continued"] else "done")
-                for r in race.get("rungs", [])
-            )
-            lines.append(
-                f"\nRaced (successive halving, eta {race.get('eta')}): {rungs}. A candidate "
-                "stopped short of N_small is scored at its last step."
-            )
+        note = schedule.iteration_text(race) if schedule is not None else None
+        if note:
+            lines.append(f"\n{note}")
         failed = [c for c in cands if c["status"] not in ("ok", "not trained") and c["error"]]
         for c in failed:
             first = str(c["error"]).strip().splitlines()

@@ -77,8 +77,9 @@ class CandidateRecord:
     rejection as ``error``. ``episode_stats`` and ``components`` (the EUREKA-style
     statistics of each reward component) are ``None`` for a candidate that never
     trained, and then absent from :meth:`to_dict`. ``steps`` is how far it trained
-    of its ``budget`` (``n_small``): less when a race stopped it, so its score and
-    constants are partial.
+    of its ``budget`` (``n_small``): less when its schedule stopped it (a race), so its
+    score and constants are partial, and ``stopped_by`` says who stopped it in the
+    schedule's words (``""`` otherwise).
 
     Examples:
         >>> r = CandidateRecord(iteration=0, sample=1, source_dim=8, error="no code")
@@ -102,6 +103,7 @@ class CandidateRecord:
     components: dict[str, Any] | None = None
     steps: int = 0
     budget: int = 0
+    stopped_by: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

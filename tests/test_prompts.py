@@ -7,7 +7,6 @@ import re
 import pytest
 
 from lesr_torchrl.prompts import (
-    FEEDBACK_MODES,
     TEMPLATE_DIR,
     analysis_prompt,
     detail_content,
@@ -18,6 +17,7 @@ from lesr_torchrl.prompts import (
     read_template,
     retry_prompt,
 )
+from lesr_torchrl.prompts.feedback import get_feedback
 from lesr_torchrl.tasks import get_task, list_tasks
 
 ALL_IDS = [t.id for t in list_tasks() if t.family != "user"]
@@ -31,7 +31,7 @@ LESR_TEMPLATES = [
     "next_iteration.txt",
     "retry.txt",
     "goal_hint.txt",
-    *FEEDBACK_MODES.values(),
+    *(get_feedback(n).template for n in ("lipschitz", "return", "spectral", "none")),
 ]
 
 
@@ -44,7 +44,7 @@ def test_templates_keep_the_papers_placeholders_and_fix_its_typos():
     for ph in ("{task_description}", "{total_dim}", "{detail_content}", "{total_dim - 1}"):
         assert ph in initial and ph in read_template("next_iteration.txt")
     assert "{former_history}" in read_template("next_iteration.txt")
-    for name in FEEDBACK_MODES.values():
+    for name in (get_feedback(n).template for n in ("lipschitz", "return", "spectral", "none")):
         text = read_template(name)
         assert "{sample_count}" in text and "{iteration_results}" in text
     for name in LESR_TEMPLATES:
@@ -145,7 +145,7 @@ def test_analysis_feedback_modes():
     none = analysis_prompt(task, cands, feedback="none")
     assert "Lipschitz" not in none and "lipschitz" not in none.lower()
     assert "Spectral" not in none and "1235" in none and cands[1]["code"].strip() in none
-    with pytest.raises(ValueError, match="feedback must be one of"):
+    with pytest.raises(ValueError, match="is not one of lipschitz, return, spectral, none"):
         analysis_prompt(task, cands, feedback="bogus")
 
 

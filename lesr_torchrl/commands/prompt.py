@@ -22,7 +22,7 @@ lipschitz_names, source_dim). --history: a JSON list of {iteration, codes, sugge
 
 
 def register(subparsers) -> argparse.ArgumentParser:
-    from lesr_torchrl.choices import FEEDBACKS  # light: declared once
+    from lesr_torchrl.prompts.feedback import feedback_names  # light: the registry
 
     parser = subparsers.add_parser(
         "prompt",
@@ -44,7 +44,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--results", metavar="JSON", help="candidates file for --kind analysis")
     parser.add_argument(
         "--feedback",
-        choices=FEEDBACKS,
+        choices=feedback_names(),
         default="lipschitz",
         help="feedback section of the analysis prompt (default: lipschitz)",
     )

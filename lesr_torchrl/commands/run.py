@@ -60,7 +60,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     from lesr_torchrl.algorithms import algorithm_names
     from lesr_torchrl.commands._flags import add_config_flags
     from lesr_torchrl.llm import backend_names
+    from lesr_torchrl.prompts.feedback import feedback_names
     from lesr_torchrl.search import PRESETS, SearchConfig
+    from lesr_torchrl.search.schedules import schedule_names
 
     parser = subparsers.add_parser(
         "run",
@@ -113,7 +115,11 @@ def register(subparsers) -> argparse.ArgumentParser:
         exclude=_EXCLUDED,
         aliases=_ALIASES,
         # the registries' names, plug-ins included (the Literal fields give their own)
-        choices={"algo": algorithm_names()},
+        choices={
+            "algo": algorithm_names(),
+            "feedback": feedback_names(),
+            "schedule": schedule_names(),
+        },
         shown=dict.fromkeys(PRESETS["quick"], "the preset's"),
         helps={"task_files": "TOML/JSON task files whose tasks are registered first"},
     )

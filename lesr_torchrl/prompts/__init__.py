@@ -10,7 +10,6 @@ Examples:
 from __future__ import annotations
 
 from lesr_torchrl.prompts.builders import (
-    FEEDBACK_MODES,
     TEMPLATE_DIR,
     analysis_prompt,
     detail_content,
@@ -21,16 +20,25 @@ from lesr_torchrl.prompts.builders import (
     read_template,
     retry_prompt,
 )
+from lesr_torchrl.prompts.feedback import (
+    FeedbackMode,
+    feedback_names,
+    get_feedback,
+    register_feedback,
+)
 
 __all__ = [
-    "FEEDBACK_MODES",
     "TEMPLATE_DIR",
+    "FeedbackMode",
     "analysis_prompt",
     "detail_content",
+    "feedback_names",
     "fill_template",
     "format_value",
+    "get_feedback",
     "initial_prompt",
     "next_iteration_prompt",
     "read_template",
+    "register_feedback",
     "retry_prompt",
 ]

@@ -19,17 +19,19 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
+from lesr_torchrl.prompts.feedback import FeedbackMode, get_feedback
 from lesr_torchrl.tasks.base import Task
 from lesr_torchrl.tasks.registry import get_task
 
 __all__ = [
-    "FEEDBACK_MODES",
     "TEMPLATE_DIR",
     "analysis_prompt",
+    "candidate_value",
     "detail_content",
     "fill_template",
     "format_value",
     "initial_prompt",
+    "lipschitz_block",
     "next_iteration_prompt",
     "read_template",
     "retry_prompt",
@@ -40,14 +42,6 @@ TEMPLATE_DIR = Path(__file__).parent / "templates"
 
 # The two template families: the paper's (LESR) and the EUREKA-style reward writer's.
 PromptStyle = Literal["lesr", "reward"]
-
-# feedback mode -> analysis template. "none" is the paper's "LESR w/o LC" ablation.
-FEEDBACK_MODES = {
-    "lipschitz": "analysis.txt",
-    "return": "analysis_return.txt",
-    "spectral": "analysis_spectral.txt",
-    "none": "analysis_none.txt",
-}
 
 _PLACEHOLDER = re.compile(r"\{([a-z_]+(?: - 1)?)\}")
 
@@ -214,28 +208,33 @@ def _performance_measure(task: Task) -> str:
     return "accumulated reward: mean episode return over the evaluation episodes"
 
 
+def _stopped_by(cand: Any) -> str:
+    """Who stopped a partial candidate, as its schedule describes it."""
+    return str(candidate_value(cand, "stopped_by", "") or "") or "its schedule"
+
+
 def _partial(cand: Any) -> tuple[int, int] | None:
     """``(steps, budget)`` of a candidate trained short of its budget (a race stopped
     it), else ``None``."""
-    steps = _candidate_value(cand, "steps", None)
-    budget = _candidate_value(cand, "budget", None)
+    steps = candidate_value(cand, "steps", None)
+    budget = candidate_value(cand, "budget", None)
     if isinstance(steps, int) and isinstance(budget, int) and 0 < steps < budget:
         return steps, budget
     return None
 
 
-def _candidate_value(cand: Any, key: str, default: Any = None) -> Any:
+def candidate_value(cand: Any, key: str, default: Any = None) -> Any:
     if isinstance(cand, Mapping):
         return cand.get(key, default)
     return getattr(cand, key, default)
 
 
-def _lipschitz_block(task: Task, cand: Any, against: str) -> list[str]:
-    values = list(_candidate_value(cand, "lipschitz", None) or [])
+def lipschitz_block(task: Task, cand: Any, against: str) -> list[str]:
+    values = list(candidate_value(cand, "lipschitz", None) or [])
     if not values:
         return [f"Lipschitz constants with the {against}: not measured."]
-    names = list(_candidate_value(cand, "lipschitz_names", None) or [])
-    d = int(_candidate_value(cand, "source_dim", None) or task.source_dim)
+    names = list(candidate_value(cand, "lipschitz_names", None) or [])
+    d = int(candidate_value(cand, "source_dim", None) or task.source_dim)
     lines = [f"Lipschitz constant of each dim with the {against} (lower is smoother):"]
     lines.append(f"  Source dims (s[0] to s[{d - 1}]):")
     for i, value in enumerate(values[:d]):
@@ -261,21 +260,21 @@ def _lipschitz_block(task: Task, cand: Any, against: str) -> list[str]:
     return lines
 
 
-def _results_text(task: Task, candidates: Sequence[Any], feedback: str) -> str:
+def _results_text(task: Task, candidates: Sequence[Any], mode: FeedbackMode) -> str:
     blocks = []
     measure = "success rate" if task.metric == "success" else "mean episode return"
     for k, cand in enumerate(candidates, start=1):
-        status = str(_candidate_value(cand, "status", "ok") or "ok")
+        status = str(candidate_value(cand, "status", "ok") or "ok")
         lines = [f"========== State revision code {k} (status: {status}) =========="]
-        code = str(_candidate_value(cand, "code", "") or "").strip()
+        code = str(candidate_value(cand, "code", "") or "").strip()
         lines.append("```python")
         lines.append(code or "# (no code)")
         lines.append("```")
         if status != "ok":
-            error = str(_candidate_value(cand, "error", "") or "").strip() or "no error text"
+            error = str(candidate_value(cand, "error", "") or "").strip() or "no error text"
             lines.append(f"This code failed ({status}); no trustworthy policy was trained.")
             lines.append(f"Error: {error}")
-            score = _candidate_value(cand, "score", None)
+            score = candidate_value(cand, "score", None)
             if score is not None and not (isinstance(score, float) and math.isnan(score)):
                 lines.append(
                     f"Final policy performance ({measure}) before it failed: {format_value(score)}"
@@ -286,28 +285,20 @@ def _results_text(task: Task, candidates: Sequence[Any], feedback: str) -> str:
         if partial:
             steps, budget = partial
             lines.append(
-                f"Trained {steps:,} of {budget:,} env steps: the race stopped it there "
-                "(successive halving), so its performance and every figure below are "
+                f"Trained {steps:,} of {budget:,} env steps: {_stopped_by(cand)} stopped it "
+                "there, so its performance and every figure below are "
                 f"partial, measured over its first {steps:,} steps."
             )
             lines.append(
                 f"Policy performance at step {steps:,} ({measure}): "
-                f"{format_value(_candidate_value(cand, 'score', None))}"
+                f"{format_value(candidate_value(cand, 'score', None))}"
             )
         else:
             lines.append(
                 f"Final policy performance ({measure}): "
-                f"{format_value(_candidate_value(cand, 'score', None))}"
+                f"{format_value(candidate_value(cand, 'score', None))}"
             )
-        if feedback == "lipschitz":
-            lines.extend(_lipschitz_block(task, cand, "reward"))
-        elif feedback == "return":
-            lines.extend(_lipschitz_block(task, cand, "discounted return"))
-        elif feedback == "spectral":
-            bound = _candidate_value(cand, "spectral_norm", None)
-            lines.append(
-                "Spectral-norm bound of the critic (lower is smoother): " + format_value(bound)
-            )
+        lines.extend(mode.lines(task, cand))
         blocks.append("\n".join(lines))
     return "\n\n".join(blocks)
 
@@ -316,7 +307,7 @@ def analysis_prompt(
     task: Task | str,
     candidates: Sequence[Mapping[str, Any]],
     *,
-    feedback: str = "lipschitz",
+    feedback: str | FeedbackMode = "lipschitz",
     template_dir: str | Path | None = None,
 ) -> str:
     """The chain-of-thought feedback analysis prompt of one iteration.
@@ -336,9 +327,11 @@ def analysis_prompt(
         candidates: dicts with ``code``, ``score``, ``status``, ``error``,
             ``lipschitz``, ``lipschitz_names``, ``source_dim`` (and ``spectral_norm``
             for the spectral mode); missing keys read as absent. A candidate with
-            ``steps`` below its ``budget`` (a race stopped it) is shown as partial,
-            with how far it trained.
-        feedback: one of ``lipschitz``, ``return``, ``spectral``, ``none``.
+            ``steps`` below its ``budget`` (its schedule stopped it) is shown as
+            partial, with how far it trained and ``stopped_by`` (the schedule's words).
+        feedback: a registered feedback mode (``lipschitz``, ``return``, ``spectral``,
+            ``none``, or one added with
+            :func:`~lesr_torchrl.prompts.feedback.register_feedback`) or a mode object.
         template_dir: folder overriding the package templates.
 
     Examples:
@@ -350,15 +343,14 @@ def analysis_prompt(
         True
     """
     task = get_task(task)
-    if feedback not in FEEDBACK_MODES:
-        raise ValueError(f"feedback must be one of {sorted(FEEDBACK_MODES)}, got {feedback!r}")
+    mode = get_feedback(feedback)
     values = task_fields(task, template_dir)
     values.update(
         sample_count=len(candidates),
         performance_measure=_performance_measure(task),
-        iteration_results=_results_text(task, candidates, feedback),
+        iteration_results=_results_text(task, candidates, mode),
     )
-    return fill_template(read_template(FEEDBACK_MODES[feedback], template_dir), values)
+    return fill_template(read_template(mode.template, template_dir), values)
 
 
 def _history_text(task: Task, history: Sequence[Mapping[str, Any]]) -> str:
@@ -380,7 +372,7 @@ def _history_text(task: Task, history: Sequence[Mapping[str, Any]]) -> str:
                 elif partial and score is not None:
                     header += (
                         f" (performance {format_value(score)} after {partial[0]:,} of "
-                        f"{partial[1]:,} steps: stopped by the race)"
+                        f"{partial[1]:,} steps: stopped by {_stopped_by(code)})"
                     )
                 elif score is not None:
                     header += f" (final performance: {format_value(score)})"

@@ -9,7 +9,11 @@ One module a job:
 - :mod:`~lesr_torchrl.search.methods`: what LESR and the EUREKA-style baseline
   do differently (prompts, checking, training mode and weight, offline writer);
 - :mod:`~lesr_torchrl.search.feedback`: what the LLM is shown of the candidates
-  (by ``--feedback``) and the improvement metric;
+  (by ``--feedback``, whose modes are :mod:`lesr_torchrl.prompts.feedback`'s) and the
+  improvement metric;
+- :mod:`~lesr_torchrl.search.schedules`: how an iteration's candidates train
+  (``--schedule``: ``full``, ``halving``, or one added with ``register_schedule``), and
+  :mod:`~lesr_torchrl.search.racing`, the halving race;
 - :mod:`~lesr_torchrl.search.progress`: the live view of the trainings.
 
 The run directory's layout and its atomic writes are :mod:`lesr_torchrl.rundir`'s.
@@ -26,7 +30,6 @@ from lesr_torchrl._lazy import lazy_getattr
 from lesr_torchrl.search.config import (
     CANDIDATE_MODES,
     EXECUTORS,
-    FEEDBACKS,
     FINAL_BUDGETS,
     LIMIT_FACTOR,
     LIMIT_FLOOR_S,
@@ -35,7 +38,6 @@ from lesr_torchrl.search.config import (
     REFERENCE_STEPS_PER_S,
     CandidateMode,
     ExecutorName,
-    Feedback,
     FinalBudget,
     Method,
     SearchConfig,
@@ -46,7 +48,6 @@ from lesr_torchrl.search.config import (
 __all__ = [
     "CANDIDATE_MODES",
     "EXECUTORS",
-    "FEEDBACKS",
     "FINAL_BUDGETS",
     "LIMIT_FACTOR",
     "LIMIT_FLOOR_S",
@@ -55,7 +56,6 @@ __all__ = [
     "REFERENCE_STEPS_PER_S",
     "CandidateMode",
     "ExecutorName",
-    "Feedback",
     "FinalBudget",
     "Method",
     "SearchConfig",

@@ -2,10 +2,11 @@
 of a training, and every check made before a run directory exists.
 
 The choices a search offers are ``Literal`` types here, each with its tuple of
-values for the command line: :data:`METHODS`, :data:`FEEDBACKS`,
-:data:`CANDIDATE_MODES` (what candidates train with: the transforms' modes without
+values for the command line: :data:`METHODS`, :data:`CANDIDATE_MODES` (what candidates train with: the transforms' modes without
 ``"baseline"``, which only the final evaluation's baseline arm uses) and
-:data:`EXECUTORS`.
+:data:`EXECUTORS`. The feedback modes and the schedules are registries
+(:func:`~lesr_torchrl.prompts.feedback.feedback_names`,
+:func:`~lesr_torchrl.search.schedules.schedule_names`).
 """
 
 from __future__ import annotations
@@ -23,16 +24,12 @@ from lesr_torchrl import rundir
 from lesr_torchrl.choices import (  # declared once, re-exported here
     CANDIDATE_MODES,
     EXECUTORS,
-    FEEDBACKS,
     FINAL_BUDGETS,
     METHODS,
-    SCHEDULES,
     CandidateMode,
     ExecutorName,
-    Feedback,
     FinalBudget,
     Method,
-    Schedule,
 )
 
 _log = logging.getLogger(__name__)
@@ -40,7 +37,6 @@ _log = logging.getLogger(__name__)
 __all__ = [
     "CANDIDATE_MODES",
     "EXECUTORS",
-    "FEEDBACKS",
     "LIMIT_FACTOR",
     "LIMIT_FLOOR_S",
     "METHODS",
@@ -48,10 +44,7 @@ __all__ = [
     "REFERENCE_STEPS_PER_S",
     "CandidateMode",
     "ExecutorName",
-    "Feedback",
     "Method",
-    "SCHEDULES",
-    "Schedule",
     "SearchConfig",
     "check_llm",
     "read_run_config",
@@ -133,6 +126,9 @@ class SearchConfig:
         eta: the halving factor of ``"halving"``: ``1/eta`` of a rung's candidates
             continue (at least one), rungs ``eta`` times apart.
         rungs: the number of rungs of ``"halving"`` (1 trains every candidate fully).
+        schedule_options: the options of a schedule added with
+            :func:`~lesr_torchrl.search.schedules.register_schedule` (its
+            ``options``); ``full`` and ``halving`` take none.
         llm: LLM spec (``anthropic``, ``offline``, ``replay:PATH``, ``openai``);
             ``None`` picks the default (anthropic when a key is set, else offline).
         llm_options: keywords for ``make_llm`` (``model``, ``base_url``,
@@ -178,16 +174,17 @@ class SearchConfig:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     search_seed: int = 0
     algo: str = "td3"
-    feedback: Feedback = "lipschitz"
+    feedback: str = "lipschitz"
     no_feedback: bool = False
     no_feedback_samples: int = 10
     intrinsic_weight: float | None = None
     mode: CandidateMode = "lesr"
     final_mode: CandidateMode | None = None
     final_budget: FinalBudget = "same"
-    schedule: Schedule = "full"
+    schedule: str = "full"
     eta: int = 2
     rungs: int = 3
+    schedule_options: dict[str, Any] = field(default_factory=dict)
     llm: str | None = None
     llm_options: dict[str, Any] = field(default_factory=dict)
     executor: ExecutorName = "local"
@@ -210,15 +207,17 @@ class SearchConfig:
         self.seeds = tuple(int(s) for s in self.seeds)
         self.task_files = tuple(str(p) for p in self.task_files)
         from lesr_torchrl.algorithms import algorithm_names
+        from lesr_torchrl.prompts.feedback import feedback_names
+        from lesr_torchrl.search.schedules import make_schedule, schedule_names
 
         for name, value, allowed in (
             ("algo", self.algo, algorithm_names()),
             ("method", self.method, METHODS),
-            ("feedback", self.feedback, FEEDBACKS),
+            ("feedback", self.feedback, feedback_names()),
             ("mode", self.mode, CANDIDATE_MODES),
             ("executor", self.executor, EXECUTORS),
             ("final_budget", self.final_budget, FINAL_BUDGETS),
-            ("schedule", self.schedule, SCHEDULES),
+            ("schedule", self.schedule, schedule_names()),
         ):
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is not one of {', '.join(allowed)}")
@@ -240,10 +239,9 @@ class SearchConfig:
                 raise ValueError(
                     f"{name} (--{name}) must be a whole number >= {low}, got {value!r}"
                 )
-        if self.schedule == "halving":
-            from lesr_torchrl.search.racing import rung_budgets
-
-            rung_budgets(self.n_small, self.eta, self.rungs)  # ValueError if too fine
+        if not isinstance(self.schedule_options, dict):
+            raise ValueError(f"schedule_options must be a dict, got {self.schedule_options!r}")
+        make_schedule(self).check()  # ValueError: e.g. halving's rungs too fine
         if self.max_retries_per_slot < 0:
             raise ValueError("max_retries_per_slot must be >= 0")
         if self.max_workers is not None and self.max_workers < 1:
@@ -393,25 +391,11 @@ def validate(config: SearchConfig) -> None:
         train_config = TrainConfig(**config.train_overrides)
     except ValueError as err:
         raise ValueError(str(err).replace("TrainConfig.", "--train-set ")) from None
-    if config.schedule == "halving":
-        from lesr_torchrl.search.racing import rung_budgets
+    from lesr_torchrl.search.schedules import make_schedule
 
-        first = rung_budgets(config.n_small, config.eta, config.rungs)[0]
-        resolved = dataclasses.replace(train_config, algo=config.algo).resolved(task)
-        if first <= (resolved.random_steps or 0):
-            _log.warning(
-                "--schedule halving: the first rung ends at step %d, inside the %d random "
-                "steps before learning: it ranks untrained policies (raise --n-small, or "
-                "lower random_steps with --train-set)",
-                first,
-                resolved.random_steps,
-            )
-        if config.executor == "ray" and config.ray_address not in (None, "local"):
-            _log.warning(
-                "--schedule halving on the Ray cluster %s: each candidate's checkpoint is a "
-                "file in the run directory, which every Ray worker must see (shared storage)",
-                config.ray_address,
-            )
+    resolved = dataclasses.replace(train_config, algo=config.algo).resolved(task)
+    for warning in make_schedule(config).warnings(resolved.random_steps or 0):
+        _log.warning("%s", warning)
     if config.executor == "ray":
         import importlib.util
 

@@ -10,17 +10,22 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["MONITOR_MODE", "improvement", "visible_feedback"]
+__all__ = ["improvement", "monitor_mode", "visible_feedback"]
 
-# Which LipschitzMonitor mode measures the constants each --feedback shows the LLM
-# (paper: LC = per-dimension vs reward, DR = vs discounted return, SN = critic
-# spectral norm). "none" (the paper's "w/o LC") still measures them for the report.
-MONITOR_MODE = {
-    "lipschitz": "reward",
-    "return": "return",
-    "spectral": "spectral",
-    "none": "reward",
-}
+
+def monitor_mode(feedback: str) -> str:
+    """The LipschitzMonitor mode measuring what ``--feedback`` ``feedback`` shows (the
+    paper: LC = per-dimension vs reward, DR = vs discounted return, SN = critic
+    spectral norm; ``"none"``, the paper's "w/o LC", still measures them for the
+    report).
+
+    Examples:
+        >>> monitor_mode("return"), monitor_mode("none")
+        ('return', 'reward')
+    """
+    from lesr_torchrl.prompts.feedback import get_feedback
+
+    return get_feedback(feedback).monitor_mode
 
 
 def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[str, Any]]:
@@ -31,7 +36,8 @@ def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[s
     way an LLM does: ``"none"`` (w/o LC) carries neither constants nor spectral
     norms, ``"spectral"`` (SN) the critic's spectral-norm bound instead of the
     per-dimension constants, ``"lipschitz"`` and ``"return"`` the constants their
-    monitor mode measured (against the reward, or the discounted return).
+    monitor mode measured (against the reward, or the discounted return). The mode
+    object decides (:meth:`~lesr_torchrl.prompts.feedback.FeedbackMode.visible`).
 
     Examples:
         >>> c = {"score": 1.0, "lipschitz": [2.0], "spectral_norm": 3.0}
@@ -40,13 +46,9 @@ def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[s
         >>> visible_feedback([c], "spectral")[0]["lipschitz"], visible_feedback([c], "return")
         (None, [{'score': 1.0, 'lipschitz': [2.0], 'spectral_norm': None}])
     """
-    if mode in ("lipschitz", "return"):
-        hide: tuple[str, ...] = ("spectral_norm",)
-    elif mode == "spectral":
-        hide = ("lipschitz",)
-    else:
-        hide = ("lipschitz", "spectral_norm")
-    return [{**c, **dict.fromkeys(hide)} for c in candidates]
+    from lesr_torchrl.prompts.feedback import get_feedback
+
+    return get_feedback(mode).visible(candidates)
 
 
 def improvement(ours: float, baseline: float, metric: str) -> float:

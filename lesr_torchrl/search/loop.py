@@ -49,10 +49,11 @@ from lesr_torchrl.search.config import (
     training_limit_s,
     validate,
 )
-from lesr_torchrl.search.feedback import MONITOR_MODE, improvement, visible_feedback
+from lesr_torchrl.search.feedback import improvement, monitor_mode, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
-from lesr_torchrl.search.racing import reached, run_race, rung_budgets
+from lesr_torchrl.search.racing import reached
+from lesr_torchrl.search.schedules import make_schedule
 
 __all__ = ["resume", "run_search"]
 
@@ -206,6 +207,7 @@ class _Search:
         self.run_dir = run_dir
         self.config = config  # validated by run_search / resume
         self.method = make_method(config)
+        self.schedule = make_schedule(config)
         self.task = get_task(config.task)
         self.K, self.I = config.effective_counts()
         self.hook = hook
@@ -253,7 +255,7 @@ class _Search:
                 prompt = self._prompt(it, history, everything)
                 view.stage(f"iteration {it + 1}/{self.I}: asking the LLM for {self.K} answers")
                 slots = self._propose(it, prompt, everything)
-                verb = "racing" if self.config.schedule == "halving" else "training"
+                verb = self.schedule.verb
                 view.stage(f"iteration {it + 1}/{self.I}: {verb} {self._n_valid(slots)} candidates")
                 candidates = self._train_iteration(it, slots, view)
                 everything.extend(candidates)
@@ -268,6 +270,7 @@ class _Search:
                             "status": c.status,
                             "steps": c.steps,
                             "budget": c.budget,
+                            "stopped_by": c.stopped_by,
                         }
                         for c in candidates
                         if c.code
@@ -403,7 +406,7 @@ class _Search:
             algo=self.config.algo,
             mode=mode,
             intrinsic_weight=self.weight,
-            lipschitz_mode=MONITOR_MODE[self.config.feedback],
+            lipschitz_mode=monitor_mode(self.config.feedback),
         )
         limit = training_limit_s(steps, self.config.candidate_timeout_s)
         if limit is not None:
@@ -489,20 +492,12 @@ class _Search:
                 )
                 d = rundir.candidate_dir(self.run_dir, it, slot.sample)
                 jobs[rundir.candidate_key(it, slot.sample)] = (d, job)
-        if self.config.schedule == "halving" and jobs:
-            cfg = self.config
-            budgets = rung_budgets(cfg.n_small, cfg.eta, cfg.rungs)
-
-            def train_rung(rung_jobs: dict[str, tuple[Path, TrainJob]], r: int) -> None:
-                view.stage(
-                    f"iteration {it + 1}/{self.I}: rung {r + 1}/{len(budgets)}, "
-                    f"{len(rung_jobs)} candidates to step {budgets[r]:,}"
-                )
-                self._run_jobs(rung_jobs, view)
-
-            run_race(rundir.iteration_dir(self.run_dir, it), jobs, budgets, cfg.eta, train_rung)
-        else:
-            self._run_jobs(jobs, view)
+        self.schedule.train(
+            rundir.iteration_dir(self.run_dir, it),
+            jobs,
+            lambda todo: self._run_jobs(todo, view),
+            lambda text: view.stage(f"iteration {it + 1}/{self.I}: {text}"),
+        )
         return [self._candidate_record(it, slot) for slot in slots]
 
     def _candidate_record(self, it: int, slot: _Slot) -> CandidateRecord:
@@ -517,6 +512,7 @@ class _Search:
         if slot.done:
             checked = slot.verdict.checked
             result = rundir.read_result(rundir.candidate_dir(self.run_dir, it, slot.sample))
+            short = result.status == "ok" and 0 < result.steps < self.config.n_small
             return dataclasses.replace(
                 record,
                 code=checked.code,
@@ -531,6 +527,7 @@ class _Search:
                 episode_stats=result.episode_stats,
                 components=result.episode_stats.get("reward_components", {}),
                 steps=int(result.steps),
+                stopped_by=self.schedule.stopped_by if short else "",
             )
         if slot.answers:
             from lesr_torchrl.codegen import extract_code
@@ -552,9 +549,10 @@ class _Search:
                 {"found": False, "reason": "no candidate trained successfully"},
             )
             return None
-        # Scores compare at equal training only: a race's stopped candidates (scored
-        # part way) do not compete with the candidates trained to n_small.
-        full = [c for c in ok if c.steps >= self.config.n_small]
+        # Scores compare at equal training only (the schedule says which): a race's
+        # stopped candidates (scored part way) do not compete with those trained fully.
+        n_small = self.config.n_small
+        full = [c for c in ok if self.schedule.selectable(steps=c.steps, n_small=n_small)]
         ok = full or ok
         # Highest score; the earliest candidate wins a tie.
         best = max(ok, key=lambda c: (c.score, -c.iteration, -c.sample))
