@@ -1,11 +1,15 @@
-"""Extension from outside the package: a new algorithm and a new LLM backend, defined
-here, registered through the public functions, and run by ``train(...)``, by ``lesr
-train --algo NAME`` (a subprocess: ``lesr --plugin test_extension``) and by a smoke
-search, with no edit inside ``lesr_torchrl/``.
+"""Extension from outside the package: a new algorithm, a new LLM backend, a new
+search schedule and a new feedback mode, defined here, registered through the public
+functions, and run by ``train(...)``, by ``lesr train --algo NAME`` (a subprocess:
+``lesr --plugin test_extension``) and by a smoke search, with no edit inside
+``lesr_torchrl/``.
 
 The algorithm is a thin variant of TD3 on torchrl's stock ``TD3Loss`` (its own option:
 how often the actor learns); the backend answers every request with one hand-written
-pair (its option: a ``temperature`` it records, to check ``--llm-option``).
+pair (its option: a ``temperature`` it records, to check ``--llm-option``); the
+schedule trains every candidate a fraction of ``n_small`` (its option: the fraction);
+the feedback mode shows each candidate's three least smooth dimensions, measured
+against the discounted return.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
@@ -23,6 +27,8 @@ from lesr_torchrl import register_algorithm, register_backend
 from lesr_torchrl.llm import Completion, Request
 from lesr_torchrl.llm._common import BaseLLM
 from lesr_torchrl.objectives import Learner, make_td3
+from lesr_torchrl.prompts import FeedbackMode, register_feedback
+from lesr_torchrl.search.schedules import Schedule, register_schedule
 
 __all__: list[str] = []
 
@@ -96,6 +102,52 @@ class CannedLLM(BaseLLM):
 
 register_backend("canned", CannedLLM, overwrite=True)
 
+
+# -- a new schedule: one Schedule subclass, one registration ------------------------------
+class ShortSchedule(Schedule):
+    """Every candidate trains ``fraction`` of n_small; all of them are selectable."""
+
+    name = "short"
+    verb = "briefly training"
+    stopped_by = "the short schedule"
+    options = ("fraction",)
+
+    def check(self):
+        super().check()
+        fraction = self.config.schedule_options.get("fraction", 0.5)
+        if not 0 < fraction <= 1:
+            raise ValueError(f"schedule 'short': fraction must be in (0, 1], got {fraction}")
+
+    def train(self, folder, jobs, run_jobs, stage):
+        fraction = self.config.schedule_options.get("fraction", 0.5)
+        steps = max(1, round(self.config.n_small * fraction))
+        stage(f"every candidate to step {steps:,}")
+        run_jobs(
+            {k: (d, replace(j, config={**j.config, "steps": steps})) for k, (d, j) in jobs.items()}
+        )
+        return {"steps": steps}
+
+    def settings_text(self, records):
+        return f"short ({self.config.schedule_options.get('fraction', 0.5):g} of N_small)"
+
+
+register_schedule("short", ShortSchedule, replace=True)
+
+
+# -- a new feedback mode: one FeedbackMode subclass, one registration ---------------------
+@dataclass(frozen=True)
+class WorstThree(FeedbackMode):
+    def lines(self, task, candidate):
+        values = list(candidate.get("lipschitz") or [])
+        worst = sorted(range(len(values)), key=lambda i: -values[i])[:3]
+        return ["Least smooth dims (discounted return): " + ", ".join(f"s[{i}]" for i in worst)]
+
+
+register_feedback(
+    WorstThree("worst3", "return", ("lipschitz",), "analysis.txt", "the 3 least smooth dims"),
+    replace=True,
+)
+
 TINY = {
     "steps": 200,
     "random_steps": 100,
@@ -162,6 +214,23 @@ def test_cli_refuses_unknown_names_and_options_in_one_line(tmp_path):
     bad_algo = _lesr("run", "--task", "Hopper-v5", "--algo", "ddgp", cwd=tmp_path)
     assert bad_algo.returncode == 2 and "invalid choice: 'ddgp'" in bad_algo.stderr
     assert "stock_td3" in bad_algo.stderr  # the plug-in's name is a choice
+    for flag, plugin in (("--schedule", "short"), ("--feedback", "worst3")):
+        bad = _lesr("run", "--task", "Hopper-v5", flag, "bogus", cwd=tmp_path)
+        assert bad.returncode == 2 and "invalid choice: 'bogus'" in bad.stderr
+        assert plugin in bad.stderr
+    bad_schedule_option = _lesr(
+        "run",
+        "--task",
+        "Hopper-v5",
+        "--schedule",
+        "short",
+        "--schedule-options",
+        "fraction=2",
+        cwd=tmp_path,
+    )
+    assert bad_schedule_option.returncode == 2
+    assert "fraction must be in (0, 1], got 2" in bad_schedule_option.stderr
+    assert "Traceback" not in bad_schedule_option.stderr
     bad_option = _lesr(
         "run", "--task", "Hopper-v5", "--llm", "canned", "--llm-option", "top_k=3", cwd=tmp_path
     )
@@ -182,7 +251,7 @@ def test_cli_refuses_unknown_names_and_options_in_one_line(tmp_path):
     assert not list(tmp_path.glob("runs*"))  # refused before any run directory exists
 
 
-def test_smoke_search_with_the_plugin_algorithm_and_backend(tmp_path):
+def test_smoke_search_with_the_plugin_algorithm_backend_schedule_and_feedback(tmp_path):
     from lesr_torchrl.llm import make_llm
     from lesr_torchrl.search import SearchConfig, run_search
 
@@ -192,14 +261,27 @@ def test_smoke_search_with_the_plugin_algorithm_and_backend(tmp_path):
         algo="stock_td3",
         llm="canned",
         llm_options={"temperature": 0.5},
+        schedule="short",
+        schedule_options={"fraction": 0.5},
+        feedback="worst3",
         executor="inline",  # the registrations above live in this process
         out=str(tmp_path / "run"),
     )
     run_dir = run_search(config)
     summary = json.loads((run_dir / "final" / "summary.json").read_text())
-    assert summary, "the search wrote its final summary"
+    assert summary["best"] is not None, "a candidate of the short schedule was selected"
     result = json.loads(next(run_dir.glob("iter_0/cand_0/result.json")).read_text())
     assert result["status"] == "ok" and result["algo"] == "stock_td3"
+    # the schedule decided the steps, the feedback mode the monitor's mode
+    assert result["steps"] == config.n_small // 2 and result["lipschitz_mode"] == "return"
+    # ... and how the LLM is shown them: the mode's own line, the schedule's words
+    analysis = (run_dir / "iter_0" / "feedback.md").read_text()
+    assert "Least smooth dims (discounted return): s[" in analysis
+    assert "the short schedule stopped it there" in analysis
+    assert "Lipschitz constant of each dim" not in analysis
+    report = (run_dir / "report.md").read_text()
+    assert "| schedule | short (0.5 of N_small) |" in report
+    assert "(stopped by the short schedule)" in report
     records = [json.loads(x) for x in (run_dir / "llm_transcript.jsonl").read_text().splitlines()]
     assert records and all(r["model"] == "canned-1" for r in records)
     # resume and replay work for the plug-in backend: its recorded answers come back
