@@ -275,12 +275,12 @@ def train_cells(
     """
     from lesr_torchrl.codegen import check_code
     from lesr_torchrl.executors import make_executor
-    from lesr_torchrl.jobs import TrainJob, run_candidate
+    from lesr_torchrl.jobs import TrainJob, run_jobs
     from lesr_torchrl.tasks import get_task
 
     root.mkdir(parents=True, exist_ok=True)
     out: list[dict[str, Any] | None] = [None] * len(jobs)
-    todo, payloads = [], []
+    todo, train_jobs = [], []
     checked_by_code: dict[tuple[str, str], Any] = {}
     for i, job in enumerate(jobs):
         path = root / f"{job['name']}.json"
@@ -299,18 +299,16 @@ def train_cells(
                 checked_by_code[key] = verdict.checked
             checked = checked_by_code[key]
         todo.append(i)
-        train_job = TrainJob(task=job["task"], config=dict(job["config"]), checked=checked)
-        payloads.append({"payload": train_job.to_dict()})
+        train_jobs.append(TrainJob(task=job["task"], config=dict(job["config"]), checked=checked))
     if todo:
         executor = make_executor(
             args.executor, max_workers=args.max_workers, ray_address=args.ray_address
         )
-        for index, result in executor.map(run_candidate, payloads):
+        for index, result in run_jobs(executor, train_jobs):
             i = todo[index]
-            if not isinstance(result, dict):  # a TaskFailure: the worker died
-                result = {"status": "failed", "error": str(result), "score": float("nan")}
-            (root / f"{jobs[i]['name']}.json").write_text(json.dumps(result, indent=2))
-            out[i] = result
+            record = result.to_dict()  # a worker that died: its failure, curve kept
+            (root / f"{jobs[i]['name']}.json").write_text(json.dumps(record, indent=2))
+            out[i] = record
     return [r for r in out if r is not None]
 
 

@@ -45,38 +45,42 @@ def intrinsic_reward(updated_s):
 """
 
 
-def _jobs(k: int, steps: int, random_steps: int) -> list[dict]:
+def _jobs(k: int, steps: int, random_steps: int) -> list:
+    import dataclasses
+
     from lesr_torchrl.codegen import check_code
+    from lesr_torchrl.jobs import TrainJob
     from lesr_torchrl.train import TrainConfig
 
     verdict = check_code(PAIR, "Swimmer-v5")
     if not verdict.accepted:
         raise RuntimeError(f"the benchmark pair was rejected: {verdict.reason}")
     return [
-        {
-            "task": "Swimmer-v5",
-            "code": verdict.checked,
-            "config": TrainConfig(
-                algo="td3",
-                steps=steps,
-                random_steps=random_steps,
-                seed=seed,
-                eval_every=steps,
-                eval_episodes=1,
+        TrainJob(
+            task="Swimmer-v5",
+            checked=verdict.checked,
+            config=dataclasses.asdict(
+                TrainConfig(
+                    algo="td3",
+                    steps=steps,
+                    random_steps=random_steps,
+                    seed=seed,
+                    eval_every=steps,
+                    eval_episodes=1,
+                )
             ),
-        }
+        )
         for seed in range(k)
     ]
 
 
-def _run(executor, jobs: list[dict]) -> float:
-    from lesr_torchrl.executors import TaskFailure
-    from lesr_torchrl.train import train
+def _run(executor, jobs: list) -> float:
+    from lesr_torchrl.jobs import run_jobs
 
     start = time.perf_counter()
-    for index, result in executor.map(train, jobs):
-        if isinstance(result, TaskFailure) or result.status != "ok":
-            raise RuntimeError(f"candidate {index} did not train: {result}")
+    for index, result in run_jobs(executor, jobs):
+        if result.status != "ok":
+            raise RuntimeError(f"candidate {index} did not train: {result.status} {result.error}")
     return time.perf_counter() - start
 
 

@@ -1,16 +1,19 @@
-"""One training as an executor runs it: the :class:`TrainJob` record and
-:func:`run_candidate`, the one task function of every executor.
+"""One training as an executor runs it: the :class:`TrainJob` record,
+:func:`run_candidate` (the one task function of every executor) and :func:`run_jobs`
+(the one way the search, ``lesr train`` and the benchmarks train jobs).
 
 A job is a plain value (task id, the checked pair, the TrainConfig fields), so it
-crosses a process or a Ray task unchanged; :func:`run_candidate` takes its dict form
-and returns the result record's dict form. The search, ``lesr train`` and the
-benchmarks build jobs; :mod:`lesr_torchrl.executors` only runs functions.
+crosses a process or a Ray task unchanged; :func:`run_candidate` takes a
+:class:`TrainJob` and returns a :class:`~lesr_torchrl.results.CandidateResult`.
+:func:`run_jobs` hands jobs to an executor and gives back one result per job, a
+worker that died included (its curve so far kept); :mod:`lesr_torchrl.executors` only
+runs functions.
 """
 
 from __future__ import annotations
 
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,7 +21,7 @@ from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.executors import TaskFailure
 from lesr_torchrl.results import CandidateResult
 
-__all__ = ["TrainJob", "failure_result", "run_candidate"]
+__all__ = ["TrainJob", "failure_result", "run_candidate", "run_jobs"]
 
 
 @dataclass(frozen=True)
@@ -82,24 +85,27 @@ class TrainJob:
         )
 
 
-def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | None = None) -> dict:
-    """Train one job (a :meth:`TrainJob.to_dict`) and return its result record as a dict.
+def run_candidate(
+    job: TrainJob | dict[str, Any], progress: Callable[[dict], None] | None = None
+) -> CandidateResult:
+    """Train one job and return its result record.
 
-    Plain values in and out, so it crosses a process or a Ray task unchanged. Never
-    raises: any failure, including one in an import, comes back as a result with
-    ``status="failed"`` and the error text.
+    Plain values in and out (a job's :meth:`TrainJob.to_dict` is accepted too), so it
+    crosses a process or a Ray task unchanged. Never raises: any failure, including
+    one in an import, comes back as a result with ``status="failed"`` and the error
+    text.
 
     Args:
-        payload: a :meth:`TrainJob.to_dict`.
+        job: the training.
         progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
             while training, and with ``{"eval": [step, score]}`` after each
             evaluation (what the driver keeps as the curve should the worker die).
 
     Examples:
-        >>> out = run_candidate(TrainJob("no-such-task").to_dict())
-        >>> out["status"]
+        >>> run_candidate(TrainJob("no-such-task")).status
         'failed'
     """
+    payload = job.to_dict() if isinstance(job, TrainJob) else job
     config_fields = dict(payload.get("config") or {})
     try:
         from lesr_torchrl.tasks import get_task, load_task_file
@@ -135,7 +141,7 @@ def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | No
         )
         if job.reward_components and job.checked is not None:
             result.episode_stats["reward_components"] = _reward_components(task, job.checked.code)
-        return result.to_dict()
+        return result
     except Exception:
         return CandidateResult(
             task=str(payload.get("task")),
@@ -143,7 +149,56 @@ def run_candidate(payload: dict[str, Any], progress: Callable[[dict], None] | No
             seed=int(config_fields.get("seed", 0) or 0),
             status="failed",
             error=traceback.format_exc(),
-        ).to_dict()
+        )
+
+
+def run_jobs(
+    executor: Any,
+    jobs: Sequence[TrainJob],
+    *,
+    on_progress: Callable[[int, dict], None] | None = None,
+    timeouts: Sequence[float | None] | None = None,
+    prior_curves: Sequence[Sequence[tuple[int, float]]] | None = None,
+) -> Iterator[tuple[int, CandidateResult]]:
+    """Train ``jobs`` on ``executor`` and yield ``(index, result)`` as each ends.
+
+    A job whose worker ended without a result (killed, hung, out of memory, past
+    its wall-clock limit) still yields one: :func:`failure_result`, with the curve
+    the worker reported before it ended.
+
+    Args:
+        executor: an executor of :mod:`lesr_torchrl.executors`.
+        jobs: the trainings.
+        on_progress: called with ``(index, info)`` for every progress report of a
+            worker (see :func:`run_candidate`).
+        timeouts: per job, seconds before the executor kills it (``None``: none).
+        prior_curves: per job, the curve it continues (a training resumed from its
+            checkpoint), kept in front of what its worker reports.
+
+    Examples:
+        >>> from lesr_torchrl.executors import InlineExecutor
+        >>> [(i, r.status) for i, r in run_jobs(InlineExecutor(), [TrainJob("no-such")])]
+        [(0, 'failed')]
+    """
+    curves = [list(c) for c in prior_curves] if prior_curves else [[] for _ in jobs]
+
+    def progress(index: int, info: dict) -> None:
+        if "eval" in info:  # kept as the curve of a worker that dies later
+            curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+        if on_progress is not None:
+            on_progress(index, info)
+
+    kwargs = [{"job": job} for job in jobs]
+    for index, outcome in executor.map(
+        run_candidate, kwargs, on_progress=progress, timeouts=timeouts
+    ):
+        job = jobs[index]
+        if isinstance(outcome, TaskFailure):
+            yield index, failure_result(outcome, job.task, job.config, curves[index])
+        elif isinstance(outcome, CandidateResult):
+            yield index, outcome
+        else:  # a worker of an earlier version: the dict form
+            yield index, CandidateResult.from_dict(outcome)
 
 
 def _reward_components(task, code: str) -> dict[str, Any]:

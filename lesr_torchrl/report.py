@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from lesr_torchrl import rundir
+from lesr_torchrl.records import CheckRecord, FinalSummary
 from lesr_torchrl.results import mean_std
 
 __all__ = ["collect_run", "final_table", "rpi_is_fragile", "write_report"]
@@ -32,6 +33,12 @@ _PLOTS = ("learning_curves.png", "lipschitz_best.png", "best_per_iteration.png")
 
 def _read(path: Path) -> Any:
     return rundir.read_json(path, default=None)
+
+
+def _read_or(reader: Any, where: Path) -> Any:
+    """``reader``'s record of ``where`` (a typed reader of :mod:`rundir`), ``None`` if
+    the file is not there."""
+    return reader(where, default=None)
 
 
 def _seeds(n: int) -> str:
@@ -73,45 +80,46 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
     for it_dir in rundir.iteration_dirs(run_dir):
         cands = []
         for c_dir in rundir.candidate_dirs(it_dir):
-            check = _read(c_dir / rundir.CHECK) or {}
-            result = _read(c_dir / rundir.RESULT)
-            checked = check.get("checked") or {}
+            check = _read_or(rundir.read_check, c_dir) or CheckRecord()
+            result = _read_or(rundir.read_result, c_dir)
+            checked = check.checked
             cand = {
                 "iteration": rundir.name_index(it_dir.name),
                 "sample": rundir.name_index(c_dir.name),
-                "status": "invalid" if not check.get("accepted") else "not trained",
+                "status": "invalid" if not check.accepted else "not trained",
                 "score": float("nan"),
-                "n_features": checked.get("n_features"),
-                "attempts": check.get("attempts", 0),
-                "error": (check.get("reasons") or [""])[-1] if not check.get("accepted") else "",
+                "n_features": checked.n_features if checked else None,
+                "attempts": check.attempts,
+                "error": (check.reasons or [""])[-1] if not check.accepted else "",
                 "lipschitz": [],
                 "lipschitz_names": [],
-                "source_dim": checked.get("source_dim"),
+                "source_dim": checked.source_dim if checked else None,
             }
             if result is not None:
-                values = result.get("lipschitz") or []
-                src = result.get("lipschitz_source_dim") or cand["source_dim"] or 0
+                values = result.lipschitz
+                src = result.lipschitz_source_dim or cand["source_dim"] or 0
                 cand.update(
-                    status=result.get("status", "?"),
-                    score=result.get("score", float("nan")),
-                    error=result.get("error", ""),
-                    lipschitz=result.get("lipschitz") or [],
+                    status=result.status,
+                    score=result.score,
+                    error=result.error,
+                    lipschitz=list(values),
                     lipschitz_names=_readable_names(
-                        result.get("lipschitz_names") or [],
+                        list(result.lipschitz_names),
                         len(values),
                         int(src),
                         config["task"],
-                        checked.get("code", ""),
+                        checked.code if checked else "",
                     ),
                     source_dim=src,
-                    eval_curve=result.get("eval_curve") or [],
-                    steps=result.get("steps"),
+                    eval_curve=list(result.eval_curve),
+                    steps=result.steps,
                 )
             cands.append(cand)
         iterations.append(cands)
         races.append(schedule.read_record(it_dir) if schedule is not None else None)
     best_dir = rundir.best_dir(run_dir)
-    best = _read(best_dir / rundir.SUMMARY)
+    best_record = _read_or(rundir.read_best, run_dir)
+    best = best_record.to_dict() if best_record is not None else None
     if best is not None and (best_dir / rundir.CODE).exists():
         best["code"] = (best_dir / rundir.CODE).read_text(encoding="utf-8")
         best["lipschitz_names"] = _readable_names(
@@ -121,13 +129,14 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
             config["task"],
             best["code"],
         )
-    final = _read(rundir.final_dir(run_dir) / rundir.SUMMARY)
+    final_record = _read_or(rundir.read_final, run_dir)
+    final = final_record.to_dict() if final_record is not None else None
     curves: dict[str, list[list[tuple[int, float]]]] = {"best": [], "baseline": []}
     for arm in curves:
         for seed in config.get("seeds", []):
-            result = _read(rundir.final_run_dir(run_dir, arm, seed) / rundir.RESULT)
-            if result and result.get("eval_curve"):
-                curves[arm].append([(int(s), float(v)) for s, v in result["eval_curve"]])
+            result = _read_or(rundir.read_result, rundir.final_run_dir(run_dir, arm, seed))
+            if result is not None and result.eval_curve:
+                curves[arm].append([(int(s), float(v)) for s, v in result.eval_curve])
     llm = str(config.get("llm") or "")
     return {
         "config": config,
@@ -217,11 +226,11 @@ def rpi_is_fragile(final: dict[str, Any]) -> bool:
     return abs(float(base)) < RPI_SMALL_BASELINE or abs(float(imp)) > RPI_LARGE_PERCENT
 
 
-def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> str:
+def final_table(final: FinalSummary | dict[str, Any], *, method_name: str = "LESR(Ours)") -> str:
     """The final table in the paper's form (Table 1): baseline, ours, improvement.
 
     Args:
-        final: ``final/summary.json`` of a run.
+        final: ``final/summary.json`` of a run (its record, or the dict it holds).
         method_name: the column title of the searched pair.
 
     An RPI that :func:`rpi_is_fragile` flags is marked ``†``.
@@ -235,6 +244,8 @@ def final_table(final: dict[str, Any], *, method_name: str = "LESR(Ours)") -> st
         |---|---|---|---|
         | Swimmer-v5 | 40.00 ± 2.00 | 60.00 ± 4.00 | +50.0% |
     """
+    if isinstance(final, FinalSummary):
+        final = final.to_dict()
     name = final.get("improvement_name", "RPI")
     base_name = str(final.get("algo", "td3")).upper()
 

@@ -15,8 +15,12 @@ Every name a run directory holds is spelled here once::
              /report.md, *.png
 
 Files are written whole or not at all (:func:`write_text`: write, then rename), so a
-reader or a resumed run never sees half a file. A low module: it imports nothing of
-the search, the trainer or the command line.
+reader or a resumed run never sees half a file. Each JSON file has its record type
+(:mod:`lesr_torchrl.records`, :class:`~lesr_torchrl.results.CandidateResult`) and a
+typed reader and writer here: :func:`read_check` / :func:`write_check`,
+:func:`read_result` / :func:`write_result`, :func:`read_best` / :func:`write_best`,
+:func:`read_final` / :func:`write_final`, :func:`read_race` / :func:`write_race`. A low
+module: it imports nothing of the search, the trainer or the command line.
 
 Examples:
     >>> import tempfile
@@ -38,6 +42,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from lesr_torchrl.records import BestSummary, CheckRecord, FinalSummary, RaceRecord
 from lesr_torchrl.results import CandidateResult
 
 __all__ = [
@@ -67,8 +72,17 @@ __all__ = [
     "iteration_dirs",
     "name_index",
     "new_run_dir",
+    "read_best",
+    "read_check",
+    "read_final",
     "read_json",
+    "read_race",
+    "read_result",
+    "write_best",
+    "write_check",
+    "write_final",
     "write_json",
+    "write_race",
     "write_result",
     "write_text",
 ]
@@ -277,3 +291,58 @@ def write_result(directory: str | os.PathLike[str], result: CandidateResult) -> 
     directory = Path(directory)
     write_text(directory / CURVE, curve_csv(result.eval_curve))
     return write_text(directory / RESULT, result.to_json() + "\n")
+
+
+# ------------------------------------------------------------- the typed records
+
+
+def _read_record(path: Path, from_dict: Callable[[dict], Any], default: Any) -> Any:
+    if default is not _MISSING and not path.exists():
+        return default
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a record (a JSON object), but {type(data).__name__}")
+    try:
+        return from_dict(data)
+    except (TypeError, KeyError, ValueError) as err:
+        raise ValueError(f"{path}: not a record this version reads ({err})") from None
+
+
+def read_check(directory: str | os.PathLike[str], *, default: Any = _MISSING) -> CheckRecord:
+    """The :class:`~lesr_torchrl.records.CheckRecord` of a candidate's ``check.json``."""
+    return _read_record(Path(directory) / CHECK, CheckRecord.from_dict, default)
+
+
+def write_check(directory: str | os.PathLike[str], record: CheckRecord) -> Path:
+    """Write a candidate's ``check.json``."""
+    return write_json(Path(directory) / CHECK, record.to_dict())
+
+
+def read_best(run_dir: str | os.PathLike[str], *, default: Any = _MISSING) -> BestSummary:
+    """The :class:`~lesr_torchrl.records.BestSummary` of ``best/summary.json``."""
+    return _read_record(best_dir(Path(run_dir)) / SUMMARY, BestSummary.from_dict, default)
+
+
+def write_best(run_dir: str | os.PathLike[str], summary: BestSummary) -> Path:
+    """Write ``best/summary.json``."""
+    return write_json(best_dir(Path(run_dir)) / SUMMARY, summary.to_dict())
+
+
+def read_final(run_dir: str | os.PathLike[str], *, default: Any = _MISSING) -> FinalSummary:
+    """The :class:`~lesr_torchrl.records.FinalSummary` of ``final/summary.json``."""
+    return _read_record(final_dir(Path(run_dir)) / SUMMARY, FinalSummary.from_dict, default)
+
+
+def write_final(run_dir: str | os.PathLike[str], summary: FinalSummary) -> Path:
+    """Write ``final/summary.json``."""
+    return write_json(final_dir(Path(run_dir)) / SUMMARY, summary.to_dict())
+
+
+def read_race(folder: str | os.PathLike[str], *, default: Any = _MISSING) -> RaceRecord:
+    """The :class:`~lesr_torchrl.records.RaceRecord` of an iteration's ``race.json``."""
+    return _read_record(Path(folder) / RACE, RaceRecord.from_dict, default)
+
+
+def write_race(folder: str | os.PathLike[str], record: RaceRecord) -> Path:
+    """Write an iteration's ``race.json``."""
+    return write_json(Path(folder) / RACE, record.to_dict())

@@ -57,7 +57,7 @@ def test_checked_code_round_trips_as_check_json_holds_it():
 
 
 def test_run_candidate_never_raises():
-    out = run_candidate(TrainJob("No-Such-Task-v0", config={"seed": 3}).to_dict())
+    out = run_candidate(TrainJob("No-Such-Task-v0", config={"seed": 3})).to_dict()
     assert out["status"] == "failed" and out["seed"] == 3
     assert "No-Such-Task-v0" in out["error"]
 
@@ -77,7 +77,49 @@ def test_candidate_record_dict_has_the_search_keys():
     assert list(invalid.to_dict()) == [
         "iteration", "sample", "code", "score", "status", "error", "lipschitz",
         "lipschitz_names", "source_dim", "n_features", "spectral_norm", "steps", "budget",
+        "stopped_by",
     ]  # fmt: skip
     trained = CandidateRecord(iteration=0, sample=1, status="ok", episode_stats={}, components={})
-    assert list(trained.to_dict())[-4:] == ["episode_stats", "components", "steps", "budget"]
+    assert list(trained.to_dict())[-5:] == [
+        "episode_stats", "components", "steps", "budget", "stopped_by",
+    ]  # fmt: skip
     assert CandidateRecord.from_dict(trained.to_dict()) == trained
+
+
+class _DyingExecutor:
+    """An executor (the protocol's ``map``) whose second worker dies after reporting
+    one evaluation, as a killed local worker does."""
+
+    def map(self, fn, kwargs, *, on_progress=None, timeouts=None):
+        assert timeouts == [None, 5.0]
+        job = kwargs[0]["job"]
+        yield 0, fn(job=job)
+        on_progress(1, {"eval": [40, 2.5]})
+        on_progress(1, {"steps": 41, "total": 80})
+        yield 1, TaskFailure("died", "the worker process ended (killed by signal 9)", -9)
+
+
+def test_run_jobs_gives_one_result_per_job_a_dead_worker_included():
+    from lesr_torchrl.jobs import run_jobs
+
+    jobs = [
+        TrainJob("No-Such-Task-v0", config={"seed": 1, "algo": "td3"}),
+        TrainJob("Swimmer-v5", config={"seed": 4, "algo": "sac", "score_last": 1}),
+    ]
+    seen = []
+    out = dict(
+        run_jobs(
+            _DyingExecutor(),
+            jobs,
+            on_progress=lambda i, info: seen.append((i, info)),
+            timeouts=[None, 5.0],
+            prior_curves=[[], [(20, 1.0)]],
+        )
+    )
+    assert out[0].status == "failed" and "No-Such-Task-v0" in out[0].error
+    died = out[1]
+    assert (died.status, died.task, died.algo, died.seed) == ("failed", "Swimmer-v5", "sac", 4)
+    # the curve it continued, then what its worker reported before it died
+    assert died.eval_curve == [(20, 1.0), (40, 2.5)] and died.score == 2.5 and died.steps == 40
+    assert "signal 9" in died.error
+    assert seen == [(1, {"eval": [40, 2.5]}), (1, {"steps": 41, "total": 80})]

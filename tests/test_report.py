@@ -9,6 +9,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.commands.report import run as report_command
 from lesr_torchrl.report import (
     _mean_std_curve,
@@ -44,7 +45,8 @@ def _result(score: float, lipschitz: list[float], curve, seed: int = 0, status: 
 
 
 def _checked(n_features: int) -> dict:
-    return {"code": "def revise_state(s): ...", "n_features": n_features, "source_dim": 2}
+    code = "def revise_state(s): ..."
+    return CheckedCode(code, "Swimmer-v5", 2, 2 + n_features, n_features, True).to_dict()
 
 
 @pytest.fixture

@@ -224,10 +224,10 @@ def run(args: argparse.Namespace) -> int:
         return 130 if isinstance(err, KeyboardInterrupt) else 1
     from lesr_torchrl import rundir
 
-    summary_path = rundir.final_dir(run_dir) / rundir.SUMMARY
+    summary = rundir.read_final(run_dir, default=None)
     out = Console()
-    if summary_path.exists():
-        out.print(final_table(rundir.read_json(summary_path)))
+    if summary is not None:
+        out.print(final_table(summary))
     out.print(
         f"run directory: {run_dir}  (report: {run_dir / rundir.REPORT})",
         markup=False,

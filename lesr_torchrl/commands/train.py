@@ -138,8 +138,9 @@ def run(args: argparse.Namespace) -> int:
 
     from lesr_torchrl import rundir
     from lesr_torchrl.commands._flags import config_kwargs
-    from lesr_torchrl.executors import LocalExecutor, TaskFailure
-    from lesr_torchrl.jobs import failure_result, run_candidate
+    from lesr_torchrl.executors import LocalExecutor
+    from lesr_torchrl.jobs import TrainJob, run_jobs
+    from lesr_torchrl.records import TrainSummary
     from lesr_torchrl.results import CandidateResult
     from lesr_torchrl.tasks import get_task, load_task_file
     from lesr_torchrl.train import TrainConfig, save_result
@@ -185,18 +186,11 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if code is not None:
         rundir.write_text(out / rundir.CODE, code.code)
-    payloads = []
+    jobs = []
     for cfg in configs:
         fields = dataclasses.asdict(cfg)
         fields["log_dir"] = str(out / f"seed_{cfg.seed}")
-        payloads.append(
-            {
-                "task": task.id,
-                "task_def": task.to_dict(),
-                "checked": dataclasses.asdict(code) if code is not None else None,
-                "config": fields,
-            }
-        )
+        jobs.append(TrainJob(task=task.id, config=fields, checked=code, task_def=task.to_dict()))
     executor = LocalExecutor(
         args.workers,
         heartbeat_s=args.heartbeat_timeout,
@@ -213,7 +207,6 @@ def run(args: argparse.Namespace) -> int:
         TimeRemainingColumn(),
     )
     results: dict[int, CandidateResult] = {}
-    curves: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(configs))}
     with Progress(*columns, console=console, disable=args.no_progress) as bar:
         tids = [
             bar.add_task(
@@ -223,8 +216,6 @@ def run(args: argparse.Namespace) -> int:
         ]
 
         def progress(index: int, info: dict) -> None:
-            if "eval" in info:
-                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
             if "steps" in info:
                 score = info.get("score")
                 shown = "-" if score is None or score != score else f"{score:.4g}"
@@ -232,13 +223,8 @@ def run(args: argparse.Namespace) -> int:
                     tids[index], completed=info["steps"], rate=info.get("sps", 0.0), score=shown
                 )
 
-        jobs = [{"payload": p} for p in payloads]
-        for index, outcome in executor.map(run_candidate, jobs, on_progress=progress):
+        for index, result in run_jobs(executor, jobs, on_progress=progress):
             cfg = configs[index]
-            if isinstance(outcome, TaskFailure):
-                result = failure_result(outcome, task.id, dataclasses.asdict(cfg), curves[index])
-            else:
-                result = CandidateResult.from_dict(outcome)
             save_result(result, out / f"seed_{cfg.seed}")
             results[index] = result
             if result.status != "ok":
@@ -262,18 +248,18 @@ def run(args: argparse.Namespace) -> int:
     std = statistics.pstdev(scores) if len(scores) > 1 else 0.0
     table.add_row("all", "", f"{mean:.4g} ± {std:.3g}", "", "", style="bold")
     Console().print(table)
-    summary = {
-        "task": task.id,
-        "algo": configs[0].algo,
-        "code": args.code,
-        "seeds": list(args.seeds),
-        "scores": [r.score for r in ordered],
-        "statuses": [r.status for r in ordered],
-        "score_mean": mean,
-        "score_std": std,
-        "metric": task.metric,
-    }
-    rundir.write_text(out / rundir.SUMMARY, json.dumps(summary, indent=2) + "\n")
+    summary = TrainSummary(
+        task=task.id,
+        algo=configs[0].algo,
+        code=args.code,
+        seeds=list(args.seeds),
+        scores=[r.score for r in ordered],
+        statuses=[r.status for r in ordered],
+        score_mean=mean,
+        score_std=std,
+        metric=task.metric,
+    )
+    rundir.write_text(out / rundir.SUMMARY, json.dumps(summary.to_dict(), indent=2) + "\n")
     console.print(f"results in {out}", markup=False, highlight=False)
     return 0 if all(r.status == "ok" for r in ordered) else 1
 

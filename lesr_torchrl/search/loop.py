@@ -38,9 +38,10 @@ from typing import Any
 
 from lesr_torchrl import rundir
 from lesr_torchrl.codegen.types import CheckedCode
-from lesr_torchrl.executors import TaskFailure, make_executor
-from lesr_torchrl.jobs import TrainJob, failure_result, run_candidate
-from lesr_torchrl.results import CandidateRecord, CandidateResult, mean_std
+from lesr_torchrl.executors import make_executor
+from lesr_torchrl.jobs import TrainJob, run_jobs
+from lesr_torchrl.records import ArmSummary, BestSummary, CheckRecord, FinalSummary
+from lesr_torchrl.results import CandidateRecord, mean_std
 from lesr_torchrl.search.config import (
     SearchConfig,
     check_llm,
@@ -383,12 +384,18 @@ class _Search:
             if n < len(slot.reasons):
                 parts.append(f"\n### Rejected\n\n{slot.reasons[n]}\n")
         rundir.write_text(d / rundir.RESPONSE, "".join(parts))
-        check = {"accepted": slot.done, "attempts": len(slot.answers), "reasons": slot.reasons}
-        if slot.verdict is not None:
-            checked = slot.verdict.checked
+        checked = slot.verdict.checked if slot.verdict is not None else None
+        if checked is not None:
             rundir.write_text(d / rundir.CODE, checked.code)
-            check["checked"] = checked.to_dict()
-        rundir.write_json(d / rundir.CHECK, check)
+        rundir.write_check(
+            d,
+            CheckRecord(
+                accepted=slot.done,
+                attempts=len(slot.answers),
+                reasons=list(slot.reasons),
+                checked=checked,
+            ),
+        )
 
     @staticmethod
     def _n_valid(slots: list[_Slot]) -> int:
@@ -439,44 +446,30 @@ class _Search:
             rundir.append_event(self.run_dir, event)
             view.add(key, int(job.stop_at or job.config.get("steps", 0)))
 
-        # The curve a worker reported, kept should it die: a continued training's
-        # starts with the curve of its rungs before.
-        curves: dict[int, list[tuple[int, float]]] = {
-            i: _prior_curve(d, job) for i, (_, d, job) in enumerate(todo)
-        }
-
         def on_progress(index: int, info: dict[str, Any]) -> None:
-            if "eval" in info:  # kept as the curve of a worker that dies later
-                curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
-                return
-            view.update(keys[index], info)
+            if "eval" not in info:  # run_jobs keeps the curve
+                view.update(keys[index], info)
 
-        kwargs = [{"payload": job.to_dict()} for _, _, job in todo]
         timeouts = []
         for _, _, job in todo:
             limit = job.config.get("time_limit_s")
             timeouts.append(None if limit is None else limit + _TIMEOUT_GRACE_S)
-        outcomes = self.executor.map(
-            run_candidate, kwargs, on_progress=on_progress, timeouts=timeouts
+        results = run_jobs(
+            self.executor,
+            [job for _, _, job in todo],
+            on_progress=on_progress,
+            timeouts=timeouts,
+            # a continued training's curve starts with the curve of its rungs before
+            prior_curves=[_prior_curve(d, job) for _, d, job in todo],
         )
-        for index, outcome in outcomes:
+        for index, result in results:
             key, d, job = todo[index]
-            result = self._as_result(outcome, job, curves[index])
             rundir.write_result(d, result)
             rundir.append_event(
                 self.run_dir,
                 {"event": "train_end", "key": key, "status": result.status, "score": result.score},
             )
             view.done(key, result)
-
-    def _as_result(
-        self, outcome: Any, job: TrainJob, curve: list[tuple[int, float]] | None = None
-    ) -> CandidateResult:
-        if isinstance(outcome, TaskFailure):
-            # The worker ended without a record: keep the curve it reported.
-            config = {"algo": self.config.algo, **job.config}
-            return failure_result(outcome, self.task.id, config, curve or ())
-        return CandidateResult.from_dict(outcome)
 
     def _train_iteration(
         self, it: int, slots: list[_Slot], view: ProgressView
@@ -541,12 +534,10 @@ class _Search:
     # ---------------------------------------------------------- selection, final
 
     def _select(self, everything: list[CandidateRecord]) -> CandidateRecord | None:
-        best_dir = rundir.best_dir(self.run_dir)
         ok = [c for c in everything if c.status == "ok" and math.isfinite(c.score)]
         if not ok:
-            rundir.write_json(
-                best_dir / rundir.SUMMARY,
-                {"found": False, "reason": "no candidate trained successfully"},
+            rundir.write_best(
+                self.run_dir, BestSummary(found=False, reason="no candidate trained successfully")
             )
             return None
         # Scores compare at equal training only (the schedule says which): a race's
@@ -557,19 +548,19 @@ class _Search:
         # Highest score; the earliest candidate wins a tie.
         best = max(ok, key=lambda c: (c.score, -c.iteration, -c.sample))
         d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
-        rundir.write_text(best_dir / rundir.CODE, best.code)
-        summary = {
-            "found": True,
-            "iteration": best.iteration,
-            "sample": best.sample,
-            "score": best.score,
-            "n_features": best.n_features,
-            "lipschitz": best.lipschitz,
-            "lipschitz_names": best.lipschitz_names,
-            "source_dim": best.source_dim,
-            "candidate_dir": str(d.relative_to(self.run_dir)),
-        }
-        rundir.write_json(best_dir / rundir.SUMMARY, summary)
+        rundir.write_text(rundir.best_dir(self.run_dir) / rundir.CODE, best.code)
+        summary = BestSummary(
+            found=True,
+            iteration=best.iteration,
+            sample=best.sample,
+            score=best.score,
+            n_features=best.n_features,
+            lipschitz=best.lipschitz,
+            lipschitz_names=best.lipschitz_names,
+            source_dim=best.source_dim,
+            candidate_dir=str(d.relative_to(self.run_dir)),
+        )
+        rundir.write_best(self.run_dir, summary)
         return best
 
     def _final(self, best: CandidateRecord | None, view: ProgressView) -> None:
@@ -577,7 +568,7 @@ class _Search:
         checked = None
         if best is not None:
             d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
-            checked = CheckedCode.from_dict(rundir.read_json(d / rundir.CHECK)["checked"])
+            checked = rundir.read_check(d).checked
         n_final = self.config.n_final
         search_steps = self._search_steps()
         baseline_steps = self._baseline_steps(search_steps)
@@ -593,16 +584,16 @@ class _Search:
             jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
         self._run_jobs(jobs, view)
         summary = self._final_summary(best is not None, search_steps, baseline_steps)
-        rundir.write_json(rundir.final_dir(self.run_dir) / rundir.SUMMARY, summary)
+        rundir.write_final(self.run_dir, summary)
 
     def _search_steps(self) -> int:
         """Env steps the search trained, every candidate as trained (failed ones too)."""
         total = 0
         for folder in rundir.iteration_dirs(self.run_dir):
             for cand in rundir.candidate_dirs(folder):
-                path = cand / rundir.RESULT
-                if path.exists():
-                    total += int(rundir.read_json(path).get("steps") or 0)
+                result = rundir.read_result(cand, default=None)
+                if result is not None:
+                    total += int(result.steps or 0)
         return total
 
     def _baseline_steps(self, search_steps: int) -> int:
@@ -614,38 +605,36 @@ class _Search:
 
     def _final_summary(
         self, have_best: bool, search_steps: int, baseline_steps: int
-    ) -> dict[str, Any]:
-        def arm(name: str) -> dict[str, Any]:
+    ) -> FinalSummary:
+        def arm(name: str) -> ArmSummary:
             scores, statuses = [], []
             for seed in self.config.seeds:
                 r = rundir.read_result(rundir.final_run_dir(self.run_dir, name, seed))
                 scores.append(r.score)
                 statuses.append(r.status)
             mean, std = mean_std(scores)
-            return {"scores": scores, "statuses": statuses, "mean": mean, "std": std}
+            return ArmSummary(scores=scores, statuses=statuses, mean=mean, std=std)
 
         baseline = arm("baseline")
         ours = arm("best") if have_best else None
         metric = self.task.metric
-        return {
-            "task": self.task.id,
-            "metric": metric,
-            "improvement_name": "PI" if metric == "success" else "RPI",
-            "seeds": list(self.config.seeds),
-            "n_final": self.config.n_final,
+        return FinalSummary(
+            task=self.task.id,
+            metric=metric,
+            improvement_name="PI" if metric == "success" else "RPI",
+            seeds=list(self.config.seeds),
+            n_final=self.config.n_final,
             # What each figure cost: the search's env steps (all candidates, as
             # trained), each final run's, and the baseline's (per seed).
-            "search_steps": search_steps,
-            "final_budget": self.config.final_budget,
-            "baseline_steps": baseline_steps,
-            "algo": self.config.algo,
-            "method": self.method.name,
-            "baseline": baseline,
-            "best": ours,
-            "improvement": (
-                improvement(ours["mean"], baseline["mean"], metric) if ours else float("nan")
-            ),
-        }
+            search_steps=search_steps,
+            final_budget=self.config.final_budget,
+            baseline_steps=baseline_steps,
+            algo=self.config.algo,
+            method=self.method.name,
+            baseline=baseline,
+            best=ours,
+            improvement=(improvement(ours.mean, baseline.mean, metric) if ours else float("nan")),
+        )
 
 
 def _trained(d: Path, job: TrainJob) -> bool:
@@ -658,7 +647,7 @@ def _trained(d: Path, job: TrainJob) -> bool:
 
 def _prior_curve(d: Path, job: TrainJob) -> list[tuple[int, float]]:
     """The curve a continued training starts from (its result before this rung)."""
-    path = d / rundir.RESULT
-    if job.checkpoint is None or not path.exists() or not Path(job.checkpoint).exists():
+    if job.checkpoint is None or not Path(job.checkpoint).exists():
         return []
-    return [(int(s), float(v)) for s, v in rundir.read_json(path).get("eval_curve", [])]
+    result = rundir.read_result(d, default=None)
+    return [] if result is None else [(int(s), float(v)) for s, v in result.eval_curve]

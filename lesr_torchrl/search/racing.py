@@ -30,10 +30,10 @@ import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from lesr_torchrl import rundir
 from lesr_torchrl.jobs import TrainJob
+from lesr_torchrl.records import RaceRecord, RungRecord
 from lesr_torchrl.results import CandidateResult
 
 __all__ = ["n_continuing", "reached", "rung_budgets", "run_race", "survivors"]
@@ -77,7 +77,7 @@ def run_race(
     budgets: list[int],
     eta: int,
     train: Callable[[Jobs, int], None],
-) -> dict[str, Any]:
+) -> RaceRecord:
     """Race ``entrants`` (key -> (candidate dir, its full-budget job)) over ``budgets``.
 
     ``train(jobs, rung)`` trains the jobs of rung ``rung`` (counted from 0) whose
@@ -85,14 +85,16 @@ def run_race(
     search's ``_run_jobs``). Returns the race record (also written to
     ``folder / race.json``).
     """
-    path = folder / rundir.RACE
-    record = rundir.read_json(path, default=None)
-    if not isinstance(record, dict) or record.get("budgets") != budgets:
-        record = {"schedule": "halving", "eta": eta, "budgets": budgets, "rungs": []}
+    try:
+        record = rundir.read_race(folder, default=None)
+    except (ValueError, TypeError):  # not a race record: the race starts over
+        record = None
+    if record is None or record.budgets != budgets:
+        record = RaceRecord(schedule="halving", eta=eta, budgets=list(budgets))
     alive = list(entrants)
     for r, budget in enumerate(budgets):
-        if r < len(record["rungs"]):  # finished before a resume
-            alive = list(record["rungs"][r]["continued"])
+        if r < len(record.rungs):  # finished before a resume
+            alive = list(record.rungs[r].continued)
             continue
         jobs: Jobs = {}
         for key in alive:
@@ -110,16 +112,16 @@ def run_race(
         }
         last = r == len(budgets) - 1
         continued = [] if last else survivors(scores, n_continuing(len(alive), eta))
-        record["rungs"].append(
-            {
-                "budget": budget,
-                "entered": alive,
-                "scores": scores,
-                "steps": {k: (res.steps if res else 0) for k, res in results.items()},
-                "continued": continued,
-            }
+        record.rungs.append(
+            RungRecord(
+                budget=budget,
+                entered=alive,
+                scores=scores,
+                steps={k: (res.steps if res else 0) for k, res in results.items()},
+                continued=continued,
+            )
         )
-        rundir.write_json(path, record)
+        rundir.write_race(folder, record)
         alive = continued
     for d, _ in entrants.values():
         (d / rundir.CHECKPOINT).unlink(missing_ok=True)

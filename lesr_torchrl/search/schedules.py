@@ -89,11 +89,13 @@ class Schedule:
     # ----------------------------------------------------------------- training
     def train(
         self, folder: Path, jobs: Jobs, run_jobs: RunJobs, stage: Callable[[str], None]
-    ) -> dict[str, Any] | None:
+    ) -> Any:
         """Train one iteration's ``jobs`` (in ``folder``, the iteration's directory).
 
         ``stage(text)`` shows what is being done. Returns the schedule's record of the
-        iteration (shown by :meth:`iteration_text`), or ``None``.
+        iteration (its own type, e.g. halving's
+        :class:`~lesr_torchrl.records.RaceRecord`; shown by :meth:`iteration_text`), or
+        ``None``.
         """
         run_jobs(jobs)
         return None
@@ -104,15 +106,16 @@ class Schedule:
         return True
 
     # ------------------------------------------------------------------- report
-    def settings_text(self, records: list[dict[str, Any] | None]) -> str:
-        """The report's ``schedule`` setting (``records``: each iteration's record)."""
+    def settings_text(self, records: list[Any]) -> str:
+        """The report's ``schedule`` setting (``records``: each iteration's record, as
+        :meth:`read_record` reads it)."""
         return f"{self.name} (every candidate N_small steps)"
 
-    def iteration_text(self, record: dict[str, Any] | None) -> str | None:
+    def iteration_text(self, record: Any) -> str | None:
         """A line under an iteration's table in the report, or ``None``."""
         return None
 
-    def read_record(self, folder: Path) -> dict[str, Any] | None:
+    def read_record(self, folder: Path) -> Any:
         """The record :meth:`train` left in ``folder`` (the report reads it)."""
         return None
 
@@ -161,7 +164,7 @@ class HalvingSchedule(Schedule):
 
     def train(
         self, folder: Path, jobs: Jobs, run_jobs: RunJobs, stage: Callable[[str], None]
-    ) -> dict[str, Any] | None:
+    ) -> Any:
         from lesr_torchrl.search.racing import run_race
 
         if not jobs:
@@ -179,31 +182,33 @@ class HalvingSchedule(Schedule):
     def selectable(self, *, steps: int, n_small: int) -> bool:
         return steps >= n_small
 
-    def settings_text(self, records: list[dict[str, Any] | None]) -> str:
+    def settings_text(self, records: list[Any]) -> str:
         eta = self.config.eta
-        budgets = next((r["budgets"] for r in records if r and r.get("budgets")), None)
+        budgets = next((r.budgets for r in records if r is not None and r.budgets), None)
         if not budgets:
             return f"halving (eta {eta}, {self.config.rungs} rungs)"
         return f"halving (eta {eta}; rungs end at {', '.join(f'{b:,}' for b in budgets)})"
 
-    def iteration_text(self, record: dict[str, Any] | None) -> str | None:
-        if not record:
+    def iteration_text(self, record: Any) -> str | None:
+        if record is None:
             return None
         rungs = "; ".join(
-            f"to step {r['budget']:,}: {len(r['entered'])} trained, "
-            + (f"{len(r['continued'])} continued" if r["continued"] else "done")
-            for r in record.get("rungs", [])
+            f"to step {r.budget:,}: {len(r.entered)} trained, "
+            + (f"{len(r.continued)} continued" if r.continued else "done")
+            for r in record.rungs
         )
         return (
-            f"Raced (successive halving, eta {record.get('eta')}): {rungs}. A candidate "
+            f"Raced (successive halving, eta {record.eta}): {rungs}. A candidate "
             "stopped short of N_small is scored at its last step."
         )
 
-    def read_record(self, folder: Path) -> dict[str, Any] | None:
+    def read_record(self, folder: Path) -> Any:
         from lesr_torchrl import rundir
 
-        record = rundir.read_json(folder / rundir.RACE, default=None)
-        return record if isinstance(record, dict) else None
+        try:
+            return rundir.read_race(folder, default=None)
+        except (ValueError, TypeError):  # not a race record
+            return None
 
 
 _SCHEDULES: dict[str, Callable[[SearchConfig], Schedule]] = {}
