@@ -16,7 +16,7 @@ import numpy as np
 
 from lesr_torchrl.eureka import _finite
 from lesr_torchrl.llm._common import BaseLLM
-from lesr_torchrl.llm.base import Completion, Request
+from lesr_torchrl.llm.base import Completion, Request, RequestContext
 from lesr_torchrl.tasks.base import Task
 
 __all__ = ["OfflineRewardWriter", "offline_reward_answer"]
@@ -110,9 +110,9 @@ class OfflineRewardWriter(BaseLLM):
 
     It records as the LESR offline proposer does (backend ``offline``, model
     ``offline-proposer``, the seed as its parameter), so a transcript replays the
-    same under either. The task comes from ``meta["task"]`` (a
+    same under either. The task comes from the request's context: ``context.task`` (a
     :class:`~lesr_torchrl.tasks.base.Task` or its ``to_dict()``), else from
-    ``meta["task_id"]``.
+    ``context.task_id``.
 
     Args:
         seed: recorded with every answer (the answers depend on the task, the
@@ -151,12 +151,12 @@ class OfflineRewardWriter(BaseLLM):
     def _complete(self, request: Request) -> Completion:
         from lesr_torchrl.llm.offline import OFFLINE_MARKER
 
-        meta = request.meta
+        ctx = request.context
         text = offline_reward_answer(
-            _request_task(meta),
-            sample=int(meta.get("sample", 0)),
-            iteration=int(meta.get("iteration", 0)),
-            feedback=meta.get("feedback") or None,
+            _request_task(ctx),
+            sample=ctx.sample,
+            iteration=ctx.iteration,
+            feedback=list(ctx.feedback) if ctx.feedback else None,
         )
         return Completion(
             text=f"{OFFLINE_MARKER}\n{text}",
@@ -166,16 +166,13 @@ class OfflineRewardWriter(BaseLLM):
         )
 
 
-def _request_task(meta: Mapping[str, Any]) -> Task:
-    task = meta.get("task")
-    if isinstance(task, Mapping):
-        return Task.from_dict(dict(task))
-    if task is not None:
-        return task
-    if not meta.get("task_id"):
+def _request_task(ctx: RequestContext) -> Task:
+    if ctx.task is not None:
+        return Task.from_dict(dict(ctx.task))
+    if not ctx.task_id:
         from lesr_torchrl.llm.base import PermanentLLMError
 
-        raise PermanentLLMError("the offline reward writer needs meta['task'] or meta['task_id']")
+        raise PermanentLLMError("the offline reward writer needs a context naming the task")
     from lesr_torchrl.tasks import get_task
 
-    return get_task(str(meta["task_id"]))
+    return get_task(ctx.task_id)

@@ -297,7 +297,7 @@ def test_retry_answers_properly():
 
 def test_request_without_task_is_a_clear_error():
     with pytest.raises(
-        PermanentLLMError, match=r"needs the task: build requests with meta\['task_id'\]"
+        PermanentLLMError, match=r"needs the task: build requests with a context naming task_id"
     ):
         OfflineProposer().complete(Request(messages=({"role": "user", "content": "hi"},)))
     # The task can also come with the proposer.

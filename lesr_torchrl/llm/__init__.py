@@ -44,6 +44,7 @@ from lesr_torchrl.llm.base import (
     LLMError,
     PermanentLLMError,
     Request,
+    RequestContext,
 )
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "ReplayLLM",
     "ReplayThenLive",
     "Request",
+    "RequestContext",
     "TranscriptMiss",
     "backend_names",
     "backend_options",

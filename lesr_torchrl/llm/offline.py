@@ -21,7 +21,7 @@ How it chooses:
 - the K samples of an iteration draw different feature subsets (seeded by
   ``seed``, the task, the iteration and the sample index; no two samples of an
   iteration repeat a subset);
-- with ``meta["feedback"]`` (the last iteration's candidates, as the prompt shows
+- with ``context.feedback`` (the last iteration's candidates, as the prompt shows
   them: see ``lesr_torchrl.search.visible_feedback``; read by
   :mod:`~lesr_torchrl.llm.offline_analysis`) it drops the feature with the
   largest Lipschitz constant (mean over the candidates that had it) and those
@@ -34,8 +34,9 @@ How it chooses:
 - ``kind="analysis"`` gets a chain-of-thought-style analysis of the feedback
   numbers, ``kind="retry"`` a corrected answer.
 
-The task comes from ``meta["task"]`` (a :class:`~lesr_torchrl.tasks.Task`, or its
-``to_dict()``), else ``meta["task_id"]`` (a registered task), else the proposer's
+The task comes from the request's :class:`~lesr_torchrl.llm.base.RequestContext`:
+``context.task`` (a :class:`~lesr_torchrl.tasks.Task`, or its
+``to_dict()``), else ``context.task_id`` (a registered task), else the proposer's
 ``task=``.
 
 The generated functions index with ``s[..., i]`` and stack on the last axis, so
@@ -175,37 +176,34 @@ class OfflineProposer(BaseLLM):
         return 0  # no tokens are spent
 
     def _task(self, request: Request) -> Any:
-        meta = request.meta
-        if meta.get("task") is not None:
-            return _as_task(meta["task"])
-        if meta.get("task_id"):
+        ctx = request.context
+        if ctx.task is not None:
+            return _as_task(ctx.task)
+        if ctx.task_id:
             from lesr_torchrl.tasks import get_task
 
-            return get_task(str(meta["task_id"]))
+            return get_task(ctx.task_id)
         if self.task is not None:
             return _as_task(self.task)
         raise PermanentLLMError(
-            "the offline proposer needs the task: build requests with meta['task_id'] "
-            "(the prompt builders do) or pass task= to the proposer"
+            "the offline proposer needs the task: build requests with a context naming "
+            "task_id (the search does) or pass task= to the proposer"
         )
 
     # -- answering -------------------------------------------------------------
     def _complete(self, request: Request) -> Completion:
         task = self._task(request)
-        kind = str(request.meta.get("kind", "propose"))
-        if kind == "analysis":
-            text = self.analysis(task, request.meta.get("feedback") or [])
+        ctx = request.context
+        feedback = None if ctx.feedback is None else list(ctx.feedback)
+        if ctx.kind == "analysis":
+            text = self.analysis(task, feedback or [])
         else:
             text = self.propose(
                 task,
-                iteration=int(request.meta.get("iteration", 0)),
-                sample=int(request.meta.get("sample", 0)),
-                feedback=request.meta.get("feedback"),
-                retry_reason=(
-                    str(request.meta.get("error") or request.meta.get("reason") or "")
-                    if kind == "retry"
-                    else None
-                ),
+                iteration=ctx.iteration,
+                sample=ctx.sample,
+                feedback=feedback,
+                retry_reason=ctx.error if ctx.kind == "retry" else None,
             )
         return Completion(
             text=text,

@@ -31,7 +31,7 @@ def monitor_mode(feedback: str) -> str:
 def visible_feedback(candidates: list[dict[str, Any]], mode: str) -> list[dict[str, Any]]:
     """The candidate records as the analysis prompt of ``mode`` shows them.
 
-    What a proposer reads through ``Request.meta["feedback"]`` is what the prompt
+    What a proposer reads through ``Request.context.feedback`` is what the prompt
     says, so a proposer that reads records (the offline one) sees an ablation the
     way an LLM does: ``"none"`` (w/o LC) carries neither constants nor spectral
     norms, ``"spectral"`` (SN) the critic's spectral-norm bound instead of the

@@ -20,7 +20,7 @@ run: answered LLM requests are replayed from the transcript and a candidate whos
 with the same seeds would.
 
 Iterations and samples are numbered from 0 in the directory names and in
-``Request.meta``.
+the requests' :class:`~lesr_torchrl.llm.base.RequestContext`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lesr_torchrl import rundir
 from lesr_torchrl.codegen.types import CheckedCode
@@ -55,6 +55,9 @@ from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
 from lesr_torchrl.search.racing import reached
 from lesr_torchrl.search.schedules import make_schedule
+
+if TYPE_CHECKING:
+    from lesr_torchrl.llm.base import RequestContext
 
 __all__ = ["resume", "run_search"]
 
@@ -306,7 +309,7 @@ class _Search:
         text = prompts.analysis_prompt(self.task, records, feedback=self.config.feedback)
         request = Request(
             messages=({"role": "user", "content": text},),
-            meta=self._meta(it, -1, "analysis", candidates),
+            context=self._context(it, -1, "analysis", candidates),
         )
         answer = self.llm.complete(request).text
         rundir.write_text(
@@ -315,20 +318,23 @@ class _Search:
         )
         return answer
 
-    def _meta(
+    def _context(
         self, it: int, sample: int, kind: str, feedback: list[CandidateRecord], error: str = ""
-    ) -> dict:
-        return {
-            "error": error,
-            "task_id": self.task.id,
-            "task": self.task.to_dict(),  # plain values: requests cross processes
-            "iteration": it,
-            "sample": sample,
-            "kind": kind,
-            "method": self.method.name,
-            "feedback": visible_feedback([c.to_dict() for c in feedback], self.config.feedback),
-            "feedback_mode": self.config.feedback,
-        }
+    ) -> RequestContext:
+        from lesr_torchrl.llm.base import RequestContext
+
+        shown = visible_feedback([c.to_dict() for c in feedback], self.config.feedback)
+        return RequestContext(
+            kind=kind,
+            iteration=it,
+            sample=sample,
+            task_id=self.task.id,
+            task=self.task.to_dict(),  # plain values: requests cross processes
+            method=self.method.name,
+            error=error,
+            feedback=tuple(shown),
+            feedback_mode=self.config.feedback,
+        )
 
     # ----------------------------------------------------------------- proposals
 
@@ -347,7 +353,7 @@ class _Search:
             requests = [
                 Request(
                     messages=tuple(dict(m) for m in s.messages),
-                    meta=self._meta(
+                    context=self._context(
                         it, s.sample, kind, last_round, s.reasons[-1] if s.reasons else ""
                     ),
                 )
