@@ -28,7 +28,6 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import logging
-import math
 import os
 import sys
 from collections.abc import Callable
@@ -40,8 +39,8 @@ from lesr_torchrl import rundir
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.executors import make_executor
 from lesr_torchrl.jobs import TrainJob, run_jobs
-from lesr_torchrl.records import ArmSummary, BestSummary, CheckRecord, FinalSummary
-from lesr_torchrl.results import CandidateRecord, mean_std
+from lesr_torchrl.records import CheckRecord
+from lesr_torchrl.results import CandidateRecord
 from lesr_torchrl.search.config import (
     SearchConfig,
     check_llm,
@@ -50,11 +49,12 @@ from lesr_torchrl.search.config import (
     training_limit_s,
     validate,
 )
-from lesr_torchrl.search.feedback import improvement, monitor_mode, visible_feedback
+from lesr_torchrl.search.feedback import monitor_mode, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
 from lesr_torchrl.search.racing import reached
 from lesr_torchrl.search.schedules import make_schedule
+from lesr_torchrl.search.selection import final_summary, search_steps, select_best
 
 if TYPE_CHECKING:
     from lesr_torchrl.llm.base import RequestContext
@@ -280,7 +280,7 @@ class _Search:
                         if c.code
                     ]
                     history.append({"iteration": it, "codes": codes, "suggestion": suggestion})
-            best = self._select(everything)
+            best = select_best(self.run_dir, everything, self.schedule, self.config.n_small)
             view.stage("final evaluation: best pair and baseline")
             self._final(best, view)
         from lesr_torchrl.report import write_report
@@ -539,36 +539,6 @@ class _Search:
 
     # ---------------------------------------------------------- selection, final
 
-    def _select(self, everything: list[CandidateRecord]) -> CandidateRecord | None:
-        ok = [c for c in everything if c.status == "ok" and math.isfinite(c.score)]
-        if not ok:
-            rundir.write_best(
-                self.run_dir, BestSummary(found=False, reason="no candidate trained successfully")
-            )
-            return None
-        # Scores compare at equal training only (the schedule says which): a race's
-        # stopped candidates (scored part way) do not compete with those trained fully.
-        n_small = self.config.n_small
-        full = [c for c in ok if self.schedule.selectable(steps=c.steps, n_small=n_small)]
-        ok = full or ok
-        # Highest score; the earliest candidate wins a tie.
-        best = max(ok, key=lambda c: (c.score, -c.iteration, -c.sample))
-        d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
-        rundir.write_text(rundir.best_dir(self.run_dir) / rundir.CODE, best.code)
-        summary = BestSummary(
-            found=True,
-            iteration=best.iteration,
-            sample=best.sample,
-            score=best.score,
-            n_features=best.n_features,
-            lipschitz=best.lipschitz,
-            lipschitz_names=best.lipschitz_names,
-            source_dim=best.source_dim,
-            candidate_dir=str(d.relative_to(self.run_dir)),
-        )
-        rundir.write_best(self.run_dir, summary)
-        return best
-
     def _final(self, best: CandidateRecord | None, view: ProgressView) -> None:
         jobs = {}
         checked = None
@@ -576,8 +546,8 @@ class _Search:
             d = rundir.candidate_dir(self.run_dir, best.iteration, best.sample)
             checked = rundir.read_check(d).checked
         n_final = self.config.n_final
-        search_steps = self._search_steps()
-        baseline_steps = self._baseline_steps(search_steps)
+        searched = search_steps(self.run_dir)
+        baseline_steps = self._baseline_steps(searched)
         for seed in self.config.seeds:
             if checked is not None:
                 job = self._train_job(
@@ -589,18 +559,21 @@ class _Search:
             key = rundir.final_key("baseline", seed)
             jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
         self._run_jobs(jobs, view)
-        summary = self._final_summary(best is not None, search_steps, baseline_steps)
+        cfg = self.config
+        summary = final_summary(
+            self.run_dir,
+            task_id=self.task.id,
+            metric=self.task.metric,
+            seeds=cfg.seeds,
+            n_final=cfg.n_final,
+            final_budget=cfg.final_budget,
+            algo=cfg.algo,
+            method=self.method.name,
+            have_best=best is not None,
+            search_steps=searched,
+            baseline_steps=baseline_steps,
+        )
         rundir.write_final(self.run_dir, summary)
-
-    def _search_steps(self) -> int:
-        """Env steps the search trained, every candidate as trained (failed ones too)."""
-        total = 0
-        for folder in rundir.iteration_dirs(self.run_dir):
-            for cand in rundir.candidate_dirs(folder):
-                result = rundir.read_result(cand, default=None)
-                if result is not None:
-                    total += int(result.steps or 0)
-        return total
 
     def _baseline_steps(self, search_steps: int) -> int:
         """The baseline's steps per seed: ``n_final``, or with ``final_budget="equal"``
@@ -608,39 +581,6 @@ class _Search:
         if self.config.final_budget == "equal":
             return search_steps + self.config.n_final
         return self.config.n_final
-
-    def _final_summary(
-        self, have_best: bool, search_steps: int, baseline_steps: int
-    ) -> FinalSummary:
-        def arm(name: str) -> ArmSummary:
-            scores, statuses = [], []
-            for seed in self.config.seeds:
-                r = rundir.read_result(rundir.final_run_dir(self.run_dir, name, seed))
-                scores.append(r.score)
-                statuses.append(r.status)
-            mean, std = mean_std(scores)
-            return ArmSummary(scores=scores, statuses=statuses, mean=mean, std=std)
-
-        baseline = arm("baseline")
-        ours = arm("best") if have_best else None
-        metric = self.task.metric
-        return FinalSummary(
-            task=self.task.id,
-            metric=metric,
-            improvement_name="PI" if metric == "success" else "RPI",
-            seeds=list(self.config.seeds),
-            n_final=self.config.n_final,
-            # What each figure cost: the search's env steps (all candidates, as
-            # trained), each final run's, and the baseline's (per seed).
-            search_steps=search_steps,
-            final_budget=self.config.final_budget,
-            baseline_steps=baseline_steps,
-            algo=self.config.algo,
-            method=self.method.name,
-            baseline=baseline,
-            best=ours,
-            improvement=(improvement(ours.mean, baseline.mean, metric) if ours else float("nan")),
-        )
 
 
 def _trained(d: Path, job: TrainJob) -> bool:
