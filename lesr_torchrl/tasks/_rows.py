@@ -1,4 +1,5 @@
-"""Compact row syntax for the built-in task tables. Light module."""
+"""Compact row syntax for the built-in task tables, and the intrinsic weight the
+robotics tables share. Light module."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ __all__: list[str] = []
 
 # A row: (name, description, unit, kinds[, group[, pairs_with]]).
 Row = tuple
+
+# Paper, appendix "Hyperparameters": w = 0.2 for Gym-Robotics tasks (the mazes,
+# FetchPush and the Adroit hand tasks alike).
+_W_ROBOTICS = 0.2
 
 
 def _dims(rows: list[Row]) -> tuple[StateDim, ...]:
