@@ -574,7 +574,7 @@ def test_lean_gym_step_equals_the_stock_gym_wrapper(task_id):
     from torchrl.envs import GymWrapper
 
     from lesr_torchrl.transforms import make_base_env
-    from lesr_torchrl.transforms.factory import _SuccessReader
+    from lesr_torchrl.transforms._base_env import _SuccessReader
 
     task = short(get_task(task_id), 7)
     lean = make_base_env(task)
