@@ -87,7 +87,7 @@ class LesrTransformConfig(TransformConfig):
     mode: str = "lesr"
     intrinsic_weight: float | None = None
     call_limit: float | None = None
-    fused: bool = True
+    fused: bool | None = None
     _target_: str = "lesr_torchrl.configs.make_lesr_transforms"
 
     def __post_init__(self) -> None:
@@ -281,7 +281,7 @@ def make_lesr_transforms(
     mode: str = "lesr",
     intrinsic_weight: float | None = None,
     call_limit: float | None = None,
-    fused: bool = True,
+    fused: bool | None = None,
 ) -> Compose:
     """:func:`~lesr_torchrl.lesr_transforms` of the pair in a code file.
 
@@ -293,7 +293,8 @@ def make_lesr_transforms(
         mode: one of :data:`~lesr_torchrl.transforms.factory.MODES`.
         intrinsic_weight: ``w``; defaults to the task's.
         call_limit: per-call time limit of the functions (``lesr_transforms``).
-        fused: the one-pass chain (``True``) or torchrl's stock composition.
+        fused: the one-pass chain (``True``), torchrl's stock composition
+            (``False``), or ``None``: as :func:`~lesr_torchrl.lesr_transforms` resolves it.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv

@@ -113,7 +113,7 @@ def lesr_transforms(
     mode: str = "lesr",
     intrinsic_weight: float | None = None,
     call_limit: float | None = None,
-    fused: bool = True,
+    fused: bool | None = None,
 ) -> Compose:
     """The chain that turns a task's raw env into the LESR env.
 
@@ -123,8 +123,10 @@ def lesr_transforms(
     episode sums ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``), run
     as one :class:`~lesr_torchrl.transforms.LesrTransform` pass (same keys and values
     as ``Compose`` of the three) in a :class:`~lesr_torchrl.transforms.LesrCompose`
-    (more transforms can be appended to it). The functions are loaded here from
-    ``code.code`` with :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
+    (more transforms can be appended to it) on the torchrl / tensordict versions that
+    chain was tested with, as torchrl's stock transforms elsewhere (``fused``). The
+    functions are loaded here from ``code.code`` with
+    :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
 
     Append it to the task's own env, :func:`make_base_env`. When the chain is put on
     an env (``TransformedEnv(env, chain)``, ``env.append_transform(chain)``) it checks
@@ -142,10 +144,13 @@ def lesr_transforms(
             :func:`call_limit_s`: ``None`` derives it from the checker's timing, ``inf``
             means none). The intrinsic reward is bounded as the checker bounds it:
             ``|r_i| <= REWARD_BOUND`` (100), clamped and counted beyond.
-        fused: ``True``: the one-pass :class:`~lesr_torchrl.transforms.LesrTransform`;
-            ``False``: torchrl's stock composition of the small transforms,
-            ``Compose(SourceState, StateRepresentation, CatTensors(sort=False),
-            IntrinsicReward, RewardSum)`` (same keys and values, tested).
+        fused: ``True``: the one-pass :class:`~lesr_torchrl.transforms.LesrTransform`
+            (an error on a torchrl / tensordict other than the tested versions, naming
+            both ways out); ``False``: torchrl's stock composition of the small
+            transforms, ``Compose(SourceState, StateRepresentation,
+            CatTensors(sort=False), IntrinsicReward, RewardSum)`` (same keys and values,
+            tested); ``None``: resolved as :func:`make_env` resolves it, fused on the
+            tested versions, else stock (logged once).
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task
@@ -161,6 +166,7 @@ def lesr_transforms(
         ValueError: task Walker2d-Jump trains on its own reward (lesr_torchrl.tasks.custom_rewards:walker_jump_reward) but GymEnv does not compute it; build the env with lesr_torchrl.make_base_env(task)
     """
     _check_mode(mode)
+    fused = resolve_fused(fused)
     w = task.intrinsic_weight if intrinsic_weight is None else float(intrinsic_weight)
     d = task.source_dim
     source = SourceState(task.obs_parts)
