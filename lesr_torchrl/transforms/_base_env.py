@@ -18,6 +18,7 @@ from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 
 from lesr_torchrl.tasks.base import Task
+from lesr_torchrl.transforms._internals import LeanGymWrapper, gym_env_of
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 
 __all__ = ["make_base_env"]
@@ -66,7 +67,7 @@ def _computes_task_reward(task: Task, env: EnvBase) -> bool:
         makers = env.create_env_fn
         makers = makers if isinstance(makers, list | tuple) else [makers]
         return all(_makes_task_env(task, fn) for fn in makers)
-    gym_env = getattr(env, "_env", None)
+    gym_env = gym_env_of(env)
     if gym_env is None:
         return False
     from lesr_torchrl.tasks.wrappers import ReplaceReward, resolve_reward
@@ -111,7 +112,6 @@ def _make_base(task: Task, device: str, fused: bool = True) -> EnvBase:
     from torchrl.envs import GymWrapper
 
     from lesr_torchrl.tasks import make_gym_env
-    from lesr_torchrl.transforms._internals import LeanGymWrapper
 
     wrapper = LeanGymWrapper if fused else GymWrapper
     base = wrapper(make_gym_env(task), device=device)

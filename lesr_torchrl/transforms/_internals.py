@@ -1,4 +1,5 @@
-"""The one place the fast paths touch torchrl and tensordict internals.
+"""The one place the env side touches torchrl and tensordict internals (the
+objectives' own are in :mod:`lesr_torchrl.objectives._internals`).
 
 A profile of one env step of a MuJoCo task (Swimmer-v5) puts torchrl's generic
 ``GymWrapper._step`` (action through the spec, observation, reward and done through
@@ -14,6 +15,14 @@ of ``LesrCompose``, :class:`LesrEnv` (a ``TransformedEnv`` whose step keeps its 
 lookups between steps) and :func:`step_base`. The private names used here are those
 of the tested versions (:data:`TESTED`); on any other version :func:`internals_tested`
 is false and :func:`resolve_fused` picks torchrl's stock pieces.
+
+Every other module reads a private torchrl / tensordict name through a named accessor
+here, each tested on the tested versions to return the object it names:
+:func:`container_of` (``Transform._container``), :func:`gym_env_of`
+(``GymWrapper._env``), :func:`sub_envs` (``SerialEnv._envs``), :func:`step_chain`
+(``Compose._step`` over its transforms) and :class:`FlatRebuildCompose`
+(``Compose._rebuild_up_to``). ``tests/test_fence.py`` scans the package for a private
+name read anywhere else.
 """
 
 from __future__ import annotations
@@ -24,7 +33,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
-from torchrl.envs import EnvBase, GymWrapper, TransformedEnv
+from torchrl.envs import EnvBase, GymWrapper, SerialEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
 
@@ -33,16 +42,21 @@ from lesr_torchrl._versions import TESTED, internals_tested, versions
 
 __all__ = [
     "TESTED",
+    "FlatRebuildCompose",
     "LeanGymWrapper",
     "LesrEnv",
+    "container_of",
     "fast_deleter",
     "fast_getter",
     "fast_setter",
+    "gym_env_of",
     "has_no_inverse",
     "internals_tested",
     "rebuild_parent",
     "resolve_fused",
     "step_base",
+    "step_chain",
+    "sub_envs",
     "versions",
 ]
 
@@ -123,6 +137,45 @@ def step_base(env: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
     out = env._step(tensordict)
     env._complete_done(env.full_done_spec, out)
     return out
+
+
+def container_of(transform: Transform) -> EnvBase | None:
+    """The env holding ``transform`` (through the ``Compose`` objects around it), or
+    ``None`` for a transform put in nothing: ``Transform.container``, asked only when
+    the transform has a container (``Transform._container``; the public property alone
+    on another version). A transform in a ``Compose`` that is on no env raises
+    torchrl's ``ValueError``, as ``Transform.container`` does."""
+    if not _versions.internals_tested():
+        try:
+            return transform.container
+        except AttributeError:
+            return None
+    return transform.container if transform.__dict__.get("_container") is not None else None
+
+
+def gym_env_of(env: EnvBase) -> Any:
+    """The gymnasium env a ``GymWrapper`` / ``GymEnv`` steps (``GymWrapper._env``, which
+    torchrl has no public name for), or ``None`` for an env that wraps none."""
+    return getattr(env, "_env", None)
+
+
+def sub_envs(env: SerialEnv) -> list[EnvBase]:
+    """The sub-envs of a ``SerialEnv`` (``SerialEnv._envs``, no public name either),
+    empty before the env starts them."""
+    return getattr(env, "_envs", None) or []
+
+
+def step_chain(
+    compose: Compose, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+) -> TensorDictBase:
+    """``Compose._step``: each transform's ``_step`` in turn, read from the module dict
+    (``compose.transforms`` is an ``nn.Module`` attribute lookup per step); the stock
+    ``Compose._step`` on another version."""
+    if not _versions.internals_tested():
+        return Compose._step(compose, tensordict, next_tensordict)
+    for t in compose._modules["transforms"]:
+        next_tensordict = t._step(tensordict, next_tensordict)
+    return next_tensordict
 
 
 class LeanGymWrapper(GymWrapper):
@@ -464,6 +517,18 @@ def rebuild_parent(compose: Compose, final_transform: Transform) -> tuple[Any, A
         transform.reset_parent()
         out.append_transform(transform)
     return out, out.transform
+
+
+class FlatRebuildCompose(Compose):
+    """A ``Compose`` whose transforms find their parent env where torchrl's rebuild
+    fails: ``Compose._rebuild_up_to`` is :func:`rebuild_parent` on the tested versions,
+    torchrl's own elsewhere. The base of both task chains (fused and stock), so that a
+    ``RewardSum`` inside them finds its reward spec however deep they are nested."""
+
+    def _rebuild_up_to(self, final_transform: Transform) -> Any:
+        if _versions.internals_tested():
+            return rebuild_parent(self, final_transform)
+        return super()._rebuild_up_to(final_transform)
 
 
 def _leaves(transforms: list[Transform]) -> list[Transform]:

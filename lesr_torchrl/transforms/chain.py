@@ -18,15 +18,15 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite
-from torchrl.envs.transforms import Compose, Transform
+from torchrl.envs.transforms import Transform
 
 from lesr_torchrl.transforms._internals import (
+    FlatRebuildCompose,
     fast_deleter,
     fast_getter,
     fast_setter,
     has_no_inverse,
-    internals_tested,
-    rebuild_parent,
+    step_chain,
 )
 from lesr_torchrl.transforms.reward import IntrinsicReward, reward_shaped
 from lesr_torchrl.transforms.state import (
@@ -290,7 +290,7 @@ class LesrTransform(Transform):
         return {**self.representation.nonfinite_counts(), **self.reward.nonfinite_counts()}
 
 
-class LesrCompose(Compose):
+class LesrCompose(FlatRebuildCompose):
     """A ``Compose`` that hands the step input to the env uncopied when no inverse runs.
 
     ``TransformedEnv`` passes each step's input through ``transform.inv``, which makes
@@ -332,14 +332,5 @@ class LesrCompose(Compose):
         self.__dict__["_no_inverse"] = None
         super().empty_cache()
 
-    def _rebuild_up_to(self, final_transform: Transform) -> Any:
-        # The parent its transforms see, built where torchrl's rebuild fails (nested
-        # Compose objects; see _internals.rebuild_parent).
-        if internals_tested():
-            return rebuild_parent(self, final_transform)
-        return super()._rebuild_up_to(final_transform)
-
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for t in self._modules["transforms"]:
-            next_tensordict = t._step(tensordict, next_tensordict)
-        return next_tensordict
+        return step_chain(self, tensordict, next_tensordict)

@@ -36,7 +36,13 @@ from lesr_torchrl.choices import MODES  # declared once
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
 from lesr_torchrl.transforms._base_env import _check_base_env, _make_base, make_base_env
-from lesr_torchrl.transforms._internals import LesrEnv, resolve_fused
+from lesr_torchrl.transforms._internals import (
+    FlatRebuildCompose,
+    LesrEnv,
+    container_of,
+    resolve_fused,
+    sub_envs,
+)
 from lesr_torchrl.transforms.chain import LesrCompose, LesrTransform
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
@@ -284,7 +290,7 @@ class _TaskCheck:
             _check_base_env(self.__dict__["_lesr_task"], parent)
 
     def transform_output_spec(self, output_spec: Composite) -> Composite:
-        env = self.container if self.__dict__.get("_container") is not None else None
+        env = container_of(self)
         _check_base_env(self.__dict__["_lesr_task"], env, output_spec["full_observation_spec"])
         return super().transform_output_spec(output_spec)
 
@@ -293,18 +299,16 @@ class _TaskChain(_TaskCheck, LesrCompose):
     """The task's fused chain: a :class:`LesrCompose` that checks the env it is put on."""
 
 
-class _StockTaskChain(_TaskCheck, Compose):
+class _StockTaskChain(_TaskCheck, FlatRebuildCompose):
     """The task's stock chain: a torchrl ``Compose`` that checks the env it is put on.
 
     Without an env (``forward``: a replay buffer's transform, a module) it does what
     the fused chain does: both states of a transition revised (torchrl's
     ``CatTensors`` reads one level, so it runs on each), the step rewards written, and
     no episode sums (``RewardSum`` sums along a trajectory, which a sampled transition
-    is not), in a shallow copy: the input is not changed.
+    is not), in a shallow copy: the input is not changed. Its ``RewardSum`` finds its
+    reward spec where torchrl's rebuild of the parent fails (``FlatRebuildCompose``).
     """
-
-    # The parent RewardSum reads its reward spec from, where torchrl's fails.
-    _rebuild_up_to = LesrCompose._rebuild_up_to
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         for t in self.transforms:
@@ -454,7 +458,7 @@ def _transforms(obj: Any):
         yield from _transforms(obj.transform)
         yield from _transforms(obj.base_env)
     elif isinstance(obj, SerialEnv):
-        for sub in getattr(obj, "_envs", None) or ():
+        for sub in sub_envs(obj):
             yield from _transforms(sub)
 
 

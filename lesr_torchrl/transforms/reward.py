@@ -11,6 +11,7 @@ from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
 from lesr_torchrl.transforms._functions import FunctionCaller
+from lesr_torchrl.transforms._internals import container_of
 
 __all__ = ["STATE_INTRINSIC_KEY", "IntrinsicReward", "reward_shaped"]
 
@@ -44,8 +45,7 @@ def reward_shaped(
     another, torchrl's rebuild of the parent fails (``IndexError``, torchrl 0.14).
     """
     if reward_spec is None:
-        env = transform.__dict__.get("_container")
-        env = transform.container if env is not None else None
+        env = container_of(transform)
         if env is not None:
             base = getattr(env, "base_env", env)
             reward_spec = base.full_reward_spec[reward_key]
