@@ -1,9 +1,10 @@
 """The torchrl and tensordict versions the fast paths were written and tested against.
 
 Every fast path that reads a private torchrl / tensordict name (the fused env in
-:mod:`lesr_torchrl.transforms._internals`, the objectives' direct writes, noise and
-sampling) asks :func:`internals_tested` first and takes the stock path on any other
-version.
+:mod:`lesr_torchrl.transforms._internals`, the objectives' direct writes, noise,
+sampling and target update, their private reads in
+:mod:`lesr_torchrl.objectives._internals`) asks :func:`internals_tested` first and
+takes the stock path on any other version.
 """
 
 from __future__ import annotations

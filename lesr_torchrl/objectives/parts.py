@@ -235,7 +235,14 @@ class DirectSampler:
     def __call__(self) -> tuple[torch.Tensor, ...]:
         """``(obs, action, reward, next_obs, terminated)`` of ``batch_size`` transitions."""
         if self._tensors is None:
-            data = self.rb.storage._storage  # preallocated by the first extend
+            from lesr_torchrl.objectives._internals import storage_tensordict
+
+            data = storage_tensordict(self.rb.storage)  # preallocated by the first extend
+            if data is None:
+                raise RuntimeError(
+                    "DirectSampler reads the replay buffer's storage after its first "
+                    "extend, on the tested torchrl only; sample with rb.sample() otherwise"
+                )
             k = self.key
             keys = [k, "action", ("next", "reward"), ("next", k), ("next", "terminated")]
             self._tensors = [data.get(key) for key in keys]

@@ -27,6 +27,7 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
 from lesr_torchrl import _versions
+from lesr_torchrl.objectives._internals import soft_update_pairs
 from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_bounds, mlp
 from lesr_torchrl.objectives.parts import DirectSampler, Learner
 
@@ -268,7 +269,7 @@ class FastGaussianNoise(AdditiveGaussianModule):
             return super()._add_noise(action)
         bounds = self._bounds
         if bounds is None:
-            if self._spec is None:  # the parent's message
+            if self.spec is None:  # the parent's message
                 return super()._add_noise(action)
             space = self.spec[self.action_key].space
             bounds = self._bounds = (space.low, space.high)
@@ -280,7 +281,9 @@ class ForeachSoftUpdate(SoftUpdate):
     """torchrl's ``SoftUpdate`` with every target lerped in one ``torch._foreach_lerp_``.
 
     ``target <- target + tau * (source - target)`` for each parameter, exactly what
-    the stock ``SoftUpdate.step`` computes parameter dict by parameter dict.
+    the stock ``SoftUpdate.step`` computes parameter dict by parameter dict (which it
+    runs on a torchrl other than the tested one: the pairs are read from its private
+    parameter dicts, :func:`~lesr_torchrl.objectives._internals.soft_update_pairs`).
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -295,12 +298,10 @@ class ForeachSoftUpdate(SoftUpdate):
         if not self.initialized:
             raise RuntimeError("ForeachSoftUpdate must be initialized (init_()) before step()")
         if self._pairs is None:
-            sources, targets = [], []
-            for key in self._sources.keys(True, True):
-                key = key if isinstance(key, tuple) else (key,)
-                sources.append(self._sources.get(key).data)
-                targets.append(self._targets.get(("target_" + key[0], *key[1:])).data)
-            self._pairs = (sources, targets)
+            pairs = soft_update_pairs(self)
+            if pairs is None:  # another torchrl: its own parameter dicts, its own step
+                return super().step()
+            self._pairs = pairs
         sources, targets = self._pairs
         torch._foreach_lerp_(targets, sources, 1 - self.eps)
 
