@@ -17,6 +17,9 @@ baseline       ``joint_state``   ``r`` (``joint_state == s``)        no (0)
 ``intrinsic_only`` trains on the LLM reward as the only signal, unscaled
 (``reward = r_i``): the paper's "Directly Intrinsic" trains "without extrinsic reward";
 scaling by a constant w would only rescale TD3's targets.
+
+The task's own env (:func:`make_base_env`, and the check a chain runs on the env it is
+put on) is built in :mod:`lesr_torchrl.transforms._base_env`.
 """
 
 from __future__ import annotations
@@ -24,17 +27,22 @@ from __future__ import annotations
 import functools
 from typing import Any
 
-import torch
 from tensordict import TensorDictBase
-from torchrl.data import Composite, Unbounded
+from torchrl.data import Composite
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
-from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.transforms import CatTensors, Compose, RewardSum, Transform
 
 from lesr_torchrl.choices import MODES  # declared once
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.tasks.base import Task
-from lesr_torchrl.transforms._internals import LesrEnv, resolve_fused
+from lesr_torchrl.transforms._base_env import _check_base_env, _make_base, make_base_env
+from lesr_torchrl.transforms._internals import (
+    FlatRebuildCompose,
+    LesrEnv,
+    container_of,
+    resolve_fused,
+    sub_envs,
+)
 from lesr_torchrl.transforms.chain import LesrCompose, LesrTransform
 from lesr_torchrl.transforms.episodes import EpisodeBatch
 from lesr_torchrl.transforms.reward import IntrinsicReward
@@ -111,7 +119,7 @@ def lesr_transforms(
     mode: str = "lesr",
     intrinsic_weight: float | None = None,
     call_limit: float | None = None,
-    fused: bool = True,
+    fused: bool | None = None,
 ) -> Compose:
     """The chain that turns a task's raw env into the LESR env.
 
@@ -121,8 +129,10 @@ def lesr_transforms(
     episode sums ``"episode_extrinsic_reward"``, ``"episode_intrinsic_reward"``), run
     as one :class:`~lesr_torchrl.transforms.LesrTransform` pass (same keys and values
     as ``Compose`` of the three) in a :class:`~lesr_torchrl.transforms.LesrCompose`
-    (more transforms can be appended to it). The functions are loaded here from
-    ``code.code`` with :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
+    (more transforms can be appended to it) on the torchrl / tensordict versions that
+    chain was tested with, as torchrl's stock transforms elsewhere (``fused``). The
+    functions are loaded here from ``code.code`` with
+    :func:`lesr_torchrl.codegen.load_pair`, in the calling process.
 
     Append it to the task's own env, :func:`make_base_env`. When the chain is put on
     an env (``TransformedEnv(env, chain)``, ``env.append_transform(chain)``) it checks
@@ -140,10 +150,13 @@ def lesr_transforms(
             :func:`call_limit_s`: ``None`` derives it from the checker's timing, ``inf``
             means none). The intrinsic reward is bounded as the checker bounds it:
             ``|r_i| <= REWARD_BOUND`` (100), clamped and counted beyond.
-        fused: ``True``: the one-pass :class:`~lesr_torchrl.transforms.LesrTransform`;
-            ``False``: torchrl's stock composition of the small transforms,
-            ``Compose(SourceState, StateRepresentation, CatTensors(sort=False),
-            IntrinsicReward, RewardSum)`` (same keys and values, tested).
+        fused: ``True``: the one-pass :class:`~lesr_torchrl.transforms.LesrTransform`
+            (an error on a torchrl / tensordict other than the tested versions, naming
+            both ways out); ``False``: torchrl's stock composition of the small
+            transforms, ``Compose(SourceState, StateRepresentation,
+            CatTensors(sort=False), IntrinsicReward, RewardSum)`` (same keys and values,
+            tested); ``None``: resolved as :func:`make_env` resolves it, fused on the
+            tested versions, else stock (logged once).
 
     Examples:
         >>> from lesr_torchrl.tasks import get_task
@@ -159,6 +172,7 @@ def lesr_transforms(
         ValueError: task Walker2d-Jump trains on its own reward (lesr_torchrl.tasks.custom_rewards:walker_jump_reward) but GymEnv does not compute it; build the env with lesr_torchrl.make_base_env(task)
     """
     _check_mode(mode)
+    fused = resolve_fused(fused)
     w = task.intrinsic_weight if intrinsic_weight is None else float(intrinsic_weight)
     d = task.source_dim
     source = SourceState(task.obs_parts)
@@ -276,7 +290,7 @@ class _TaskCheck:
             _check_base_env(self.__dict__["_lesr_task"], parent)
 
     def transform_output_spec(self, output_spec: Composite) -> Composite:
-        env = self.container if self.__dict__.get("_container") is not None else None
+        env = container_of(self)
         _check_base_env(self.__dict__["_lesr_task"], env, output_spec["full_observation_spec"])
         return super().transform_output_spec(output_spec)
 
@@ -285,18 +299,16 @@ class _TaskChain(_TaskCheck, LesrCompose):
     """The task's fused chain: a :class:`LesrCompose` that checks the env it is put on."""
 
 
-class _StockTaskChain(_TaskCheck, Compose):
+class _StockTaskChain(_TaskCheck, FlatRebuildCompose):
     """The task's stock chain: a torchrl ``Compose`` that checks the env it is put on.
 
     Without an env (``forward``: a replay buffer's transform, a module) it does what
     the fused chain does: both states of a transition revised (torchrl's
     ``CatTensors`` reads one level, so it runs on each), the step rewards written, and
     no episode sums (``RewardSum`` sums along a trajectory, which a sampled transition
-    is not), in a shallow copy: the input is not changed.
+    is not), in a shallow copy: the input is not changed. Its ``RewardSum`` finds its
+    reward spec where torchrl's rebuild of the parent fails (``FlatRebuildCompose``).
     """
-
-    # The parent RewardSum reads its reward spec from, where torchrl's fails.
-    _rebuild_up_to = LesrCompose._rebuild_up_to
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         for t in self.transforms:
@@ -307,142 +319,6 @@ class _StockTaskChain(_TaskCheck, Compose):
             else:
                 tensordict = t(tensordict)
         return tensordict
-
-
-_FIX = "build the env with lesr_torchrl.make_base_env(task)"
-
-
-def _check_base_env(task: Task, env: EnvBase | None, spec: Composite | None = None) -> None:
-    """Raises ``ValueError`` (one line) when ``env`` is not the task's base env.
-
-    ``spec``: the observation spec where the chain starts (default: ``env``'s);
-    ``env``: the env holding the chain (``None``: not known, the reward is not checked).
-    """
-    spec = env.full_observation_spec if spec is None else spec
-    parts = task.obs_parts or (("observation", None),)
-    size = 0
-    for key, idx in parts:
-        if key not in spec.keys():
-            have = ", ".join(repr(k) for k in spec.keys()) or "no entry"
-            raise ValueError(
-                f"task {task.id}: the observation has no {key!r} (it has {have}); {_FIX}"
-            )
-        size += len(idx) if idx is not None else spec[key].shape[-1]
-    if size != task.source_dim:
-        raise ValueError(
-            f"task {task.id}: observation has {size} dims but the task describes "
-            f"{task.source_dim}; {_FIX}"
-        )
-    if task.reward and env is not None and not _computes_task_reward(task, env):
-        base = env
-        while isinstance(base, TransformedEnv):
-            base = base.base_env
-        raise ValueError(
-            f"task {task.id} trains on its own reward ({task.reward}) but "
-            f"{type(base).__name__} does not compute it; {_FIX}"
-        )
-
-
-def _computes_task_reward(task: Task, env: EnvBase) -> bool:
-    """Whether the env under the transforms is known to return ``task.reward``."""
-    while isinstance(env, TransformedEnv):
-        env = env.base_env
-    if isinstance(env, EpisodeBatch):
-        return all(_computes_task_reward(task, sub) for sub in env.envs)
-    if isinstance(env, SerialEnv | ParallelEnv):
-        makers = env.create_env_fn
-        makers = makers if isinstance(makers, list | tuple) else [makers]
-        return all(_makes_task_env(task, fn) for fn in makers)
-    gym_env = getattr(env, "_env", None)
-    if gym_env is None:
-        return False
-    from lesr_torchrl.tasks.wrappers import ReplaceReward, resolve_reward
-
-    wanted = resolve_reward(task.reward)
-    while gym_env is not None:
-        if isinstance(gym_env, ReplaceReward) and gym_env._fn is wanted:
-            return True
-        gym_env = getattr(gym_env, "env", None)
-    return False
-
-
-def _makes_task_env(task: Task, fn: Any) -> bool:
-    # The sub-envs are built in their workers: only a maker of ours is known to apply
-    # the task's reward there.
-    if not isinstance(fn, functools.partial) or fn.func not in (_make_base, make_base_env):
-        return False
-    args = (*fn.args, fn.keywords.get("task"))
-    return any(isinstance(a, Task) and a.reward == task.reward for a in args)
-
-
-class _SuccessReader(BaseInfoDictReader):
-    """Reads ``info["success"]`` (set every step by the task's wrapper) as float32 ``[1]``."""
-
-    def __init__(self, key: str = "success"):
-        self.key = key
-        self._spec = Composite({key: Unbounded((1,), dtype=torch.float32)}, shape=())
-
-    def __call__(self, info_dict: dict[str, Any], tensordict):
-        value = float(bool(info_dict.get(self.key, False)))
-        tensordict.set(self.key, torch.tensor([value], dtype=torch.float32))
-        return tensordict
-
-    @property
-    def info_spec(self) -> Composite:
-        return self._spec
-
-
-def _make_base(task: Task, device: str, fused: bool = True) -> EnvBase:
-    # Module-level so that ParallelEnv can pickle it into spawned workers: the workers
-    # only build the raw env; the candidate's functions stay in this process.
-    from torchrl.envs import GymWrapper
-
-    from lesr_torchrl.tasks import make_gym_env
-    from lesr_torchrl.transforms._internals import LeanGymWrapper
-
-    wrapper = LeanGymWrapper if fused else GymWrapper
-    base = wrapper(make_gym_env(task), device=device)
-    if task.success is not None:
-        base.set_info_dict_reader(_SuccessReader())
-    return base
-
-
-def make_base_env(task: Task | str, *, seed: int | None = None, device: str = "cpu") -> EnvBase:
-    """The task's own TorchRL env, before any LESR transform: append the chain to it.
-
-    ``GymWrapper(make_gym_env(task))``: the gymnasium env with the task's kwargs
-    (Ant-v5 without contact forces: 27 dims), its time limit, its own reward (custom
-    tasks such as Walker2d-Jump, your registered ones too) and its success rule
-    (robotics tasks also write ``"success"``, float32 ``[1]``). A dict observation
-    (Gym-Robotics) stays as one key per part (``"observation"``, ``"desired_goal"``,
-    ...), which the chain's source state flattens in the task's order. The plain
-    ``GymEnv(task.env_id)`` is not this env, and :func:`lesr_transforms` refuses it
-    where it differs.
-
-    Args:
-        task: a task or its registry id.
-        seed: seeds the env with ``env.set_seed(seed)``.
-        device: the torch device of the env's tensors.
-
-    Examples:
-        >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl.envs.utils import check_env_specs
-        >>> from lesr_torchrl.tasks import get_task
-        >>> task = get_task("Ant-v5")
-        >>> base = make_base_env(task, seed=0)
-        >>> base.observation_spec["observation"].shape
-        torch.Size([27])
-        >>> env = TransformedEnv(base, lesr_transforms(task, None, mode="baseline"))
-        >>> check_env_specs(env)
-    """
-    if isinstance(task, str):
-        from lesr_torchrl.tasks import get_task
-
-        task = get_task(task)
-    base = _make_base(task, device)
-    if seed is not None:
-        base.set_seed(seed)
-    return base
 
 
 def make_env(
@@ -582,7 +458,7 @@ def _transforms(obj: Any):
         yield from _transforms(obj.transform)
         yield from _transforms(obj.base_env)
     elif isinstance(obj, SerialEnv):
-        for sub in getattr(obj, "_envs", None) or ():
+        for sub in sub_envs(obj):
             yield from _transforms(sub)
 
 
