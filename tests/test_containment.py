@@ -320,7 +320,8 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
         statuses[name] = CandidateResult.from_json((d / "result.json").read_text())
     assert statuses["sound"].status == "ok" and statuses["sound"].steps == 600
     assert statuses["hang"].status == "timeout" and "per-call limit" in statuses["hang"].error
-    assert statuses["segv"].status == "failed" and "SIGSEGV" in statuses["segv"].error
+    assert statuses["segv"].status == "failed", statuses["segv"].error
+    assert "SIGSEGV" in statuses["segv"].error
     assert statuses["markup"].status == "failed" and "[/bold]" in statuses["markup"].error
     assert statuses["memory"].status == "failed" and "memory" in statuses["memory"].error
     best = json.loads((run_dir / "best" / "summary.json").read_text())

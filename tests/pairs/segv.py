@@ -5,7 +5,7 @@ def revise_state(s):
     if 1.1 < abs(s[0]) < 5.0 or 1.5 < abs(s[2]) < 5.0:
         # Nested map objects: consuming them recurses in C until the stack overflows.
         x = [1.0]
-        for _ in range(200000):
+        for _ in range(100000):
             x = map(abs, x)
         list(x)
     return np.concatenate([s, [np.sum(s[:3] ** 2)]])
