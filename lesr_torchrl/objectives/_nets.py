@@ -8,7 +8,14 @@ from torch import nn
 
 from lesr_torchrl import _versions
 
-__all__ = ["DirectWriteModule", "ScaledTanh", "action_bounds", "mlp"]
+__all__ = [
+    "DirectWriteModule",
+    "ScaledTanh",
+    "action_bounds",
+    "mlp",
+    "qvalue_module",
+    "tanh_normal_actor",
+]
 
 
 class ScaledTanh(nn.Module):
@@ -122,3 +129,35 @@ class DirectWriteModule(TensorDictModule):
                     tensordict.set(key, tensor)
             return tensordict
         return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+
+
+def tanh_normal_actor(obs_dim: int, action_spec, *, obs_key: str, hidden: tuple[int, ...]):
+    """The squashed-Gaussian policy of SAC, REDQ and CrossQ: an MLP to ``loc`` and
+    ``scale`` (``NormalParamExtractor``), a ``TanhNormal`` within the action bounds.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> actor = tanh_normal_actor(3, Bounded(-1.0, 1.0, (2,)), obs_key="obs", hidden=(8,))
+        >>> actor.in_keys, actor.out_keys
+        (['obs'], ['loc', 'scale', 'action'])
+    """
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.data import Bounded
+    from torchrl.modules import ProbabilisticActor, TanhNormal
+
+    low, high = action_bounds(action_spec)
+    net = nn.Sequential(mlp(obs_dim, 2 * low.numel(), hidden, nn.ReLU), NormalParamExtractor())
+    return ProbabilisticActor(
+        DirectWriteModule(net, in_keys=[obs_key], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        spec=Bounded(low, high, shape=low.shape),
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high},
+        return_log_prob=False,
+    )
+
+
+def qvalue_module(net: nn.Module, *, obs_key: str) -> DirectWriteModule:
+    """A critic ``net`` of ``[obs, action]`` as the module torchrl's losses call: reads
+    ``obs_key`` and ``"action"``, writes ``"state_action_value"``."""
+    return DirectWriteModule(net, in_keys=[obs_key, "action"], out_keys=["state_action_value"])

@@ -17,12 +17,15 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor
 from torch import nn
-from torchrl.modules import BatchRenorm1d, ProbabilisticActor, TanhNormal
+from torchrl.modules import BatchRenorm1d, ProbabilisticActor
 from torchrl.objectives import CrossQLoss
 
-from lesr_torchrl.objectives._nets import DirectWriteModule, action_bounds, mlp
+from lesr_torchrl.objectives._nets import (
+    action_bounds,
+    qvalue_module,
+    tanh_normal_actor,
+)
 from lesr_torchrl.objectives.parts import Learner
 
 __all__ = ["CrossQLearner", "CrossQParts", "build", "make_crossq", "renorm_critic"]
@@ -152,22 +155,11 @@ def make_crossq(
 
     low, high = action_bounds(action_spec)
     action_dim = low.numel()
-    net = nn.Sequential(mlp(obs_dim, 2 * action_dim, hidden, nn.ReLU), NormalParamExtractor())
-    actor = ProbabilisticActor(
-        DirectWriteModule(net, in_keys=[obs_key], out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"],
-        spec=Bounded(low, high, shape=low.shape),
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": low, "high": high},
-        return_log_prob=False,
+    actor = tanh_normal_actor(obs_dim, action_spec, obs_key=obs_key, hidden=hidden)
+    critic = renorm_critic(
+        obs_dim + action_dim, critic_hidden, momentum=bn_momentum, warmup_steps=bn_warmup_steps
     )
-    qvalue = DirectWriteModule(
-        renorm_critic(
-            obs_dim + action_dim, critic_hidden, momentum=bn_momentum, warmup_steps=bn_warmup_steps
-        ),
-        in_keys=[obs_key, "action"],
-        out_keys=["state_action_value"],
-    )
+    qvalue = qvalue_module(critic, obs_key=obs_key)
     loss = CrossQLoss(
         actor,
         qvalue,

@@ -16,12 +16,16 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor
 from torch import nn
-from torchrl.modules import ProbabilisticActor, TanhNormal
+from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from lesr_torchrl.objectives._nets import DirectWriteModule, action_bounds, mlp
+from lesr_torchrl.objectives._nets import (
+    action_bounds,
+    mlp,
+    qvalue_module,
+    tanh_normal_actor,
+)
 from lesr_torchrl.objectives.parts import Learner
 
 __all__ = ["SACLearner", "SACParts", "build", "make_sac"]
@@ -103,20 +107,8 @@ def make_sac(
 
     low, high = action_bounds(action_spec)
     action_dim = low.numel()
-    net = nn.Sequential(mlp(obs_dim, 2 * action_dim, hidden, nn.ReLU), NormalParamExtractor())
-    actor = ProbabilisticActor(
-        DirectWriteModule(net, in_keys=[obs_key], out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"],
-        spec=Bounded(low, high, shape=low.shape),
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": low, "high": high},
-        return_log_prob=False,
-    )
-    qvalue = DirectWriteModule(
-        mlp(obs_dim + action_dim, 1, hidden, nn.ReLU),
-        in_keys=[obs_key, "action"],
-        out_keys=["state_action_value"],
-    )
+    actor = tanh_normal_actor(obs_dim, action_spec, obs_key=obs_key, hidden=hidden)
+    qvalue = qvalue_module(mlp(obs_dim + action_dim, 1, hidden, nn.ReLU), obs_key=obs_key)
     loss = SACLoss(
         actor,
         qvalue,
