@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from lesr_torchrl.executors import LocalExecutor, TaskFailure
+from lesr_torchrl.results import CandidateResult
 from lesr_torchrl.train import TrainConfig, train
 from lesr_torchrl.transforms import CandidateFunctionError, CandidateTimeoutError
 from lesr_torchrl.transforms._functions import FunctionCaller
@@ -168,9 +169,12 @@ def test_train_stops_a_hanging_pair_with_status_timeout():
     start = time.monotonic()
     r = train(SWIMMER, _pair("hang"), _cfg())
     assert r.status == "timeout"
-    assert "revise_state ran past its per-call limit of 1 s on state" in r.error
+    # The default limit is max(1 s, 1000x the slowest checked call): 1 s on an idle
+    # machine, more where the checker's own calls were slowed by load.
+    limit = r.episode_stats["bounds"]["call_limit_s"]
+    assert 1.0 <= limit < 10.0
+    assert f"revise_state ran past its per-call limit of {limit:g} s on state" in r.error
     assert 0 < r.steps < 600 and time.monotonic() - start < 60
-    assert r.episode_stats["bounds"]["call_limit_s"] == 1.0
 
 
 def test_train_stops_a_pair_whose_reward_leaves_the_bound_with_status_invalid():
@@ -331,27 +335,43 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
     assert summary["best"]["statuses"] == ["ok"] and summary["baseline"]["statuses"] == ["ok"]
 
 
+class _DiesAfterTwoEvals:
+    """An executor whose worker reports two evaluations and then dies (SIGSEGV)."""
+
+    def map(self, fn, kwargs, *, on_progress=None, timeouts=None):
+        for index, _ in enumerate(kwargs):
+            on_progress(index, {"eval": [600, 3.0]})
+            on_progress(index, {"eval": [900, 5.0]})
+            yield index, TaskFailure("died", "killed by signal 11 (SIGSEGV)", -11)
+
+
 def test_search_keeps_the_curve_of_a_worker_that_died(tmp_path):
-    from lesr_torchrl.executors import TaskFailure as Failure
+    from lesr_torchrl import rundir
     from lesr_torchrl.jobs import TrainJob
     from lesr_torchrl.search import SearchConfig
     from lesr_torchrl.search.loop import _Search
+    from lesr_torchrl.search.progress import ProgressView
 
     search = _Search.__new__(_Search)
     search.config = SearchConfig(task=SWIMMER)
-    from lesr_torchrl.tasks import get_task
-
-    search.task = get_task(SWIMMER)
-    payload = TrainJob(SWIMMER, config={"seed": 0, "algo": "td3", "score_last": 2})
-    r = search._as_result(
-        Failure("died", "killed by signal 11 (SIGSEGV)", -11),
-        payload,
-        [(300, 1.0), (600, 3.0), (900, 5.0)],
-    )
-    assert r.status == "failed" and r.eval_curve == [(300, 1.0), (600, 3.0), (900, 5.0)]
+    search.run_dir = tmp_path
+    search.executor = _DiesAfterTwoEvals()
+    d = rundir.candidate_dir(tmp_path, 0, 0)
+    # a continued rung: its curve so far is kept in front of what the worker reported
+    rundir.write_result(d, CandidateResult(SWIMMER, "td3", 0, steps=300, eval_curve=[(300, 1.0)]))
+    ckpt = d / "checkpoint.pt"
+    ckpt.write_bytes(b"")
+    config = {"seed": 0, "algo": "td3", "score_last": 2}
+    job = TrainJob(SWIMMER, config=config, stop_at=900, checkpoint=str(ckpt))
+    with ProgressView(None) as view:
+        search._run_jobs({"iter_0/cand_0": (d, job)}, view)
+    r = rundir.read_result(d)
+    assert r.status == "failed" and "SIGSEGV" in r.error
+    assert r.eval_curve == [(300, 1.0), (600, 3.0), (900, 5.0)]
     assert r.score == 4.0 and r.steps == 900
-    hung = search._as_result(Failure("hung", "hung: no progress"), payload, [])
-    assert hung.status == "timeout" and hung.eval_curve == []
+    ends = [e for e in map(json.loads, (tmp_path / "events.jsonl").read_text().splitlines())]
+    assert [e["event"] for e in ends] == ["train_start", "train_end"]
+    assert ends[1]["status"] == "failed"
 
 
 def test_training_limit_defaults_from_the_budget():
