@@ -214,10 +214,10 @@ def test_cli_refuses_unknown_names_and_options_in_one_line(tmp_path):
     bad_algo = _lesr("run", "--task", "Hopper-v5", "--algo", "ddgp", cwd=tmp_path)
     assert bad_algo.returncode == 2 and "invalid choice: 'ddgp'" in bad_algo.stderr
     assert "stock_td3" in bad_algo.stderr  # the plug-in's name is a choice
-    for flag, plugin in (("--schedule", "short"), ("--feedback", "worst3")):
-        bad = _lesr("run", "--task", "Hopper-v5", flag, "bogus", cwd=tmp_path)
-        assert bad.returncode == 2 and "invalid choice: 'bogus'" in bad.stderr
-        assert plugin in bad.stderr
+    # the plug-ins' schedule and feedback mode are choices of their flags
+    usage = _lesr("run", "--help", cwd=tmp_path).stdout
+    assert "--schedule {full,halving,short}" in usage
+    assert "--feedback {lipschitz,return,spectral,none,worst3}" in usage
     bad_schedule_option = _lesr(
         "run",
         "--task",

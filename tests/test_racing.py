@@ -410,6 +410,7 @@ def test_driver_killed_mid_rung_then_resumed(tmp_path: Path, race_run: Path):
 
 
 @pytest.mark.ray
+@pytest.mark.slow  # the local executor's resume mid-rung (above) is in the default run
 def test_ray_driver_interrupted_mid_rung_then_resumed(tmp_path: Path, race_run: Path):
     ray = pytest.importorskip("ray")
     started_here = not ray.is_initialized()
