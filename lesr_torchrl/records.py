@@ -170,10 +170,7 @@ class FinalSummary:
     improvement: float = _NAN
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["baseline"] = self.baseline.to_dict()
-        d["best"] = self.best.to_dict() if self.best is not None else None
-        return d
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FinalSummary:
@@ -211,12 +208,7 @@ class RaceRecord:
     rungs: list[RungRecord] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "schedule": self.schedule,
-            "eta": self.eta,
-            "budgets": list(self.budgets),
-            "rungs": [r.to_dict() for r in self.rungs],
-        }
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RaceRecord:

@@ -35,12 +35,6 @@ def _read(path: Path) -> Any:
     return rundir.read_json(path, default=None)
 
 
-def _read_or(reader: Any, where: Path) -> Any:
-    """``reader``'s record of ``where`` (a typed reader of :mod:`rundir`), ``None`` if
-    the file is not there."""
-    return reader(where, default=None)
-
-
 def _seeds(n: int) -> str:
     """``"1 seed"``, ``"3 seeds"``."""
     return f"{n} seed" if n == 1 else f"{n} seeds"
@@ -80,8 +74,8 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
     for it_dir in rundir.iteration_dirs(run_dir):
         cands = []
         for c_dir in rundir.candidate_dirs(it_dir):
-            check = _read_or(rundir.read_check, c_dir) or CheckRecord()
-            result = _read_or(rundir.read_result, c_dir)
+            check = rundir.read_check(c_dir, default=None) or CheckRecord()
+            result = rundir.read_result(c_dir, default=None)
             checked = check.checked
             cand = {
                 "iteration": rundir.name_index(it_dir.name),
@@ -118,7 +112,7 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
         iterations.append(cands)
         races.append(schedule.read_record(it_dir) if schedule is not None else None)
     best_dir = rundir.best_dir(run_dir)
-    best_record = _read_or(rundir.read_best, run_dir)
+    best_record = rundir.read_best(run_dir, default=None)
     best = best_record.to_dict() if best_record is not None else None
     if best is not None and (best_dir / rundir.CODE).exists():
         best["code"] = (best_dir / rundir.CODE).read_text(encoding="utf-8")
@@ -129,12 +123,12 @@ def collect_run(run_dir: str | Path) -> dict[str, Any]:
             config["task"],
             best["code"],
         )
-    final_record = _read_or(rundir.read_final, run_dir)
+    final_record = rundir.read_final(run_dir, default=None)
     final = final_record.to_dict() if final_record is not None else None
     curves: dict[str, list[list[tuple[int, float]]]] = {"best": [], "baseline": []}
     for arm in curves:
         for seed in config.get("seeds", []):
-            result = _read_or(rundir.read_result, rundir.final_run_dir(run_dir, arm, seed))
+            result = rundir.read_result(rundir.final_run_dir(run_dir, arm, seed), default=None)
             if result is not None and result.eval_curve:
                 curves[arm].append([(int(s), float(v)) for s, v in result.eval_curve])
     llm = str(config.get("llm") or "")

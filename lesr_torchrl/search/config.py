@@ -100,10 +100,12 @@ class SearchConfig:
         seeds: seeds of the final evaluation, best pair and baseline alike (paper: 5).
         search_seed: the seed every candidate trains with during the search, so
             candidates differ only by their code.
-        algo: the RL algorithm of candidate and final training (``td3``, ``sac``,
-            ``ppo``).
+        algo: the RL algorithm of candidate and final training: a registered one
+            (``td3``, ``sac``, ``ppo``, ``ddpg``, ``crossq``, ``redq``, or one added
+            with ``register_algorithm``).
         feedback: what the analysis prompt shows: ``"lipschitz"`` (paper: LC),
-            ``"return"`` (DR), ``"spectral"`` (SN) or ``"none"`` (w/o LC, scores only).
+            ``"return"`` (DR), ``"spectral"`` (SN), ``"none"`` (w/o LC, scores only),
+            or a mode added with ``register_feedback``.
         no_feedback: the paper's "w/o FB" ablation: one iteration of
             ``no_feedback_samples`` answers, no analysis.
         no_feedback_samples: K when ``no_feedback`` (paper: 10).

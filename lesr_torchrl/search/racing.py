@@ -32,13 +32,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from lesr_torchrl import rundir
-from lesr_torchrl.jobs import TrainJob
 from lesr_torchrl.records import RaceRecord, RungRecord
 from lesr_torchrl.results import CandidateResult
+from lesr_torchrl.search.schedules import Jobs
 
 __all__ = ["n_continuing", "reached", "rung_budgets", "run_race", "survivors"]
-
-Jobs = dict[str, tuple[Path, TrainJob]]
 
 
 def rung_budgets(n_small: int, eta: int, rungs: int) -> list[int]:
