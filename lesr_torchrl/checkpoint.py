@@ -2,11 +2,16 @@
 writes when it stops at ``stop_at`` and reads back to continue the same training.
 
 A checkpoint holds plain values only (tensors, numbers, strings, lists, dicts): the
-learner's networks and optimizers, the replay buffer, the random generators, the
-Lipschitz monitor and the run's bookkeeping. It is written whole or not at all
-(:func:`lesr_torchrl.rundir.write_with`) and read with ``torch.load(...,
-weights_only=True)``, so reading one cannot run code. A low module: it imports
-nothing of the trainer or the search.
+learner's networks and optimizers, the replay buffer (its filled rows only:
+:func:`buffer_state`), the random generators, the Lipschitz monitor and the run's
+bookkeeping. It is written whole or not at all (:func:`lesr_torchrl.rundir.write_with`,
+streamed by ``torch.save`` with no copy in memory) and read with ``torch.load(...,
+weights_only=True)``, so reading one cannot run code.
+
+Where: a local path, or a URI of any filesystem ``fsspec`` opens (``s3://``,
+``gs://``, ``file://``, ...; the package for the scheme installed), so the workers of
+a cluster without a shared disk continue each other's trainings
+(:func:`checkpoint_uri`). A low module: it imports nothing of the trainer or the search.
 
 Examples:
     >>> import tempfile, torch
@@ -21,7 +26,6 @@ Examples:
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import random
 from pathlib import Path
@@ -29,9 +33,15 @@ from typing import Any
 
 __all__ = [
     "FORMAT",
+    "buffer_state",
+    "check_location",
+    "checkpoint_exists",
+    "checkpoint_uri",
     "identity",
+    "load_buffer_state",
     "load_checkpoint",
     "load_for",
+    "remove_checkpoint",
     "rng_state",
     "save_checkpoint",
     "set_rng_state",
@@ -42,7 +52,7 @@ FORMAT = 1
 # TrainConfig fields a continued training may change: limits and logging, not training.
 PER_PROCESS = frozenset(
     {"time_limit_s", "memory_limit_mb", "call_limit_s", "num_threads", "raise_errors"}
-    | {"log_dir", "logger", "log_every"}
+    | {"log_dir", "logger", "log_every", "checkpoint_every"}
 )
 
 
@@ -83,17 +93,102 @@ def _plain(value: Any) -> Any:
     return list(value) if isinstance(value, tuple) else value
 
 
-def save_checkpoint(path: str | os.PathLike[str], state: dict[str, Any]) -> Path:
-    """Write ``state`` (plain values and tensors) to ``path`` atomically."""
+def _remote(uri: str | os.PathLike[str]) -> tuple[Any, str] | None:
+    """``(filesystem, path)`` of a URI (``scheme://...``); ``None`` for a local path."""
+    text = os.fspath(uri)
+    if "://" not in text:
+        return None
+    import fsspec
+
+    try:
+        return fsspec.core.url_to_fs(text)
+    except (ImportError, ValueError) as err:  # no package for the scheme, or a bad URI
+        raise ValueError(f"checkpoint location {text}: {err}") from None
+
+
+def check_location(directory: str | os.PathLike[str]) -> None:
+    """Refuse, in one line, a checkpoint location no filesystem opens.
+
+    Raises:
+        ValueError: an empty location, or a URI of an unknown scheme (or one whose
+            package is not installed), named.
+
+    Examples:
+        >>> check_location("memory://ckpt")
+        >>> check_location("nosuch://bucket")
+        Traceback (most recent call last):
+        ...
+        ValueError: checkpoint location nosuch://bucket: Protocol not known: nosuch
+    """
+    if not os.fspath(directory).strip():
+        raise ValueError("checkpoint location '': give a directory or a URI")
+    _remote(directory)
+
+
+def checkpoint_uri(directory: str | os.PathLike[str], *parts: str) -> str:
+    """``directory / parts...`` for a local directory or a URI (``s3://bucket/runs``).
+
+    Examples:
+        >>> checkpoint_uri("s3://bucket/ckpt", "run", "iter_0", "cand_1.pt")
+        's3://bucket/ckpt/run/iter_0/cand_1.pt'
+        >>> checkpoint_uri("/tmp/ckpt", "run", "c.pt")
+        '/tmp/ckpt/run/c.pt'
+    """
+    text = os.fspath(directory)
+    if _remote(text) is not None:
+        return "/".join([text.rstrip("/"), *parts])
+    return str(Path(text).joinpath(*parts))
+
+
+def checkpoint_exists(uri: str | os.PathLike[str]) -> bool:
+    """There is a checkpoint at ``uri`` (a local path or a URI)."""
+    remote = _remote(uri)
+    if remote is None:
+        return Path(uri).exists()
+    fs, path = remote
+    return bool(fs.exists(path))
+
+
+def remove_checkpoint(uri: str | os.PathLike[str]) -> None:
+    """Delete the checkpoint at ``uri``; nothing there is fine."""
+    remote = _remote(uri)
+    if remote is None:
+        Path(uri).unlink(missing_ok=True)
+        return
+    fs, path = remote
+    if fs.exists(path):
+        fs.rm(path)
+
+
+def save_checkpoint(path: str | os.PathLike[str], state: dict[str, Any]) -> str:
+    """Write ``state`` (plain values and tensors) to ``path`` (a local path or a URI),
+    whole or not at all: a file beside it, renamed over it once complete."""
     import torch
 
     from lesr_torchrl.rundir import write_with
 
-    return write_with(path, lambda f: torch.save({**state, "format": FORMAT}, f))
+    state = {**state, "format": FORMAT}
+    remote = _remote(path)
+    if remote is None:
+        return str(write_with(path, lambda f: torch.save(state, f)))
+    fs, target = remote
+    parent = target.rsplit("/", 1)[0] if "/" in target else ""
+    if parent:
+        fs.makedirs(parent, exist_ok=True)
+    tmp = f"{target}.tmp{os.getpid()}"
+    try:
+        with fs.open(tmp, "wb") as f:
+            torch.save(state, f)
+        fs.mv(tmp, target)
+    finally:
+        if fs.exists(tmp):
+            fs.rm(tmp)
+    return os.fspath(path)
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The state :func:`save_checkpoint` wrote.
+    """The state :func:`save_checkpoint` wrote (a local file is memory-mapped, not read
+    into memory first).
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -102,9 +197,20 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """
     import torch
 
-    data = Path(path).read_bytes()
+    remote = _remote(path)
     try:
-        state = torch.load(io.BytesIO(data), weights_only=True)
+        if remote is None:
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"no checkpoint at {path}")
+            state = torch.load(path, weights_only=True, mmap=True)
+        else:
+            fs, target = remote
+            if not fs.exists(target):
+                raise FileNotFoundError(f"no checkpoint at {path}")
+            with fs.open(target, "rb") as f:
+                state = torch.load(f, weights_only=True)
+    except FileNotFoundError:
+        raise
     except Exception as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ValueError(f"{path} is not a readable training checkpoint ({first})") from None
@@ -114,6 +220,45 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
             f"(found {state.get('format') if isinstance(state, dict) else type(state).__name__!r})"
         )
     return state
+
+
+def buffer_state(buffer: Any) -> dict[str, Any]:
+    """``buffer.state_dict()`` (a torchrl ``ReplayBuffer`` on a tensor storage) with its
+    filled rows only: a buffer allocated for 1e6 transitions and holding 1e4 saves 1e4.
+    The rows share the buffer's memory (no copy), so ``torch.save`` streams them."""
+    state = buffer.state_dict()
+    storage = state["_storage"]
+    n = int(storage["_len"])
+    storage["_storage"] = {k: _head(v, n) for k, v in storage["_storage"].items()}
+    return state
+
+
+def _head(t: Any, n: int) -> Any:
+    import torch
+
+    if not isinstance(t, torch.Tensor) or t.ndim == 0 or t.shape[0] <= n:
+        return t
+    head = t[:n]
+    if head.device.type == "cpu" and head.is_contiguous():
+        try:  # a tensor owning a storage of the n rows alone, over the same memory
+            return torch.from_numpy(head.numpy())
+        except TypeError:  # a dtype numpy lacks (bfloat16)
+            pass
+    return head.clone()
+
+
+def load_buffer_state(buffer: Any, state: dict[str, Any]) -> None:
+    """Load what :func:`buffer_state` (or ``state_dict()``) returned into a fresh
+    ``buffer`` of the same capacity: its rows are written in, then its counters set."""
+    from tensordict import TensorDict
+
+    storage = state["_storage"]
+    n = int(storage["_len"])
+    rows = storage["_storage"]
+    if n and rows:
+        data = TensorDict({k: v[:n] for k, v in rows.items()}, batch_size=[n]).unflatten_keys(".")
+        buffer.extend(data)
+    buffer.load_state_dict({**state, "_storage": {**storage, "_storage": {}}})
 
 
 def rng_state() -> dict[str, Any]:

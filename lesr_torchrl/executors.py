@@ -14,11 +14,21 @@ hundred evaluation steps) is killed as hung, and one whose resident memory passe
 function a training runs is :func:`lesr_torchrl.jobs.run_candidate` (plain dict in,
 plain dict out), the same in every executor.
 
+Ray tasks are watched the same way for silence (``heartbeat_s``): their progress
+reaches the driver through a queue actor on the driver's node.
+
 Progress: when ``map`` is given ``on_progress``, ``fn`` is called with an extra
 ``progress`` keyword, a callable taking one dict; every dict it receives reaches
 ``on_progress(index, info)`` in the driver. Local workers send it over their own
 result pipe (one pipe per worker, so a killed worker can corrupt nothing shared);
-Ray tasks report only their start.
+Ray tasks put it on the queue.
+
+Retries: ``map(..., retries=N)`` calls again, up to N times, a call whose worker was
+killed from outside (SIGKILL or SIGTERM: the OS's out-of-memory killer, a
+preemption; on Ray a lost node or worker) with the same keywords, after reporting
+``{"event": "retry", "attempt": k, "error": ...}``. A call that failed on its own
+(raised, crashed with a signal of its own such as SIGSEGV, past its time or memory
+limit, hung) is not called again: it would fail the same way.
 """
 
 from __future__ import annotations
@@ -36,6 +46,17 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait as _wait
 from typing import Any
 
+from lesr_torchrl._executing import (
+    _KILLED_FROM_OUTSIDE,
+    _PROGRESS_INTERVAL_S,
+    ProgressFn,
+    TaskFailure,
+    _quiet_worker_logs,
+    _retry,
+    _set_torch_threads,
+)
+from lesr_torchrl.ray_executor import RayExecutor
+
 __all__ = [
     "InlineExecutor",
     "LocalExecutor",
@@ -46,33 +67,8 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-ProgressFn = Callable[[int, dict[str, Any]], None]
-
 # Seconds a local worker may take to start before its heartbeat clock runs.
 _STARTUP_S = 60.0
-
-# Seconds between two progress messages from one worker: enough for a live view,
-# few enough that the pipe never fills.
-_PROGRESS_INTERVAL_S = 0.5
-
-
-@dataclass(frozen=True)
-class TaskFailure:
-    """Why a call produced no result.
-
-    Args:
-        kind: ``"died"`` (the worker process ended without answering: killed,
-            segfault), ``"timeout"`` (past the wall-clock limit, the worker was
-            killed), ``"hung"`` (no heartbeat for ``heartbeat_s``, killed),
-            ``"memory"`` (past the memory limit, killed) or ``"raised"`` (``fn`` raised;
-            ``error`` holds the traceback).
-        error: a readable explanation.
-        exitcode: the worker's exit code where known (negative: the signal number).
-    """
-
-    kind: str
-    error: str
-    exitcode: int | None = None
 
 
 class InlineExecutor:
@@ -92,9 +88,11 @@ class InlineExecutor:
         *,
         on_progress: ProgressFn | None = None,
         timeouts: Sequence[float | None] | None = None,
+        retries: int = 0,
     ) -> Iterator[tuple[int, Any]]:
         # In-process: no wall-clock kill (``timeouts`` is accepted and not applied;
-        # the trainer's own time_limit_s and per-call watchdog still stop it).
+        # the trainer's own time_limit_s and per-call watchdog still stop it), and no
+        # worker to lose (``retries`` is accepted and never needed).
         for index, kwargs in enumerate(kwargs_list):
             kwargs = dict(kwargs)
             if on_progress is not None:
@@ -108,27 +106,23 @@ class InlineExecutor:
             yield index, result
 
 
-def _set_torch_threads(n: int) -> None:
-    """One torch thread per worker: K workers share the cores, oversubscription
-    would slow all of them down. Torch reads OMP_NUM_THREADS when first imported;
-    a torch already imported (by the unpickled function's module) is set directly."""
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(n)
-    else:
-        os.environ["OMP_NUM_THREADS"] = str(n)
-        os.environ["MKL_NUM_THREADS"] = str(n)
+def _die_with_parent() -> None:
+    """Linux: the kernel kills this worker when the process that started it ends, so a
+    killed driver leaves no training running that a resumed one would race with."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
 
-
-def _quiet_worker_logs() -> None:
-    # torchrl logs each buffer's creation at INFO to stdout; from K workers at once
-    # it buries the driver's progress lines.
-    # torchrl reads RL_LOGGING_LEVEL when imported; a torchrl already imported (the
-    # fork server preloads it) is set directly. A level the user chose is kept.
-    level = os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
-    logging.getLogger("torchrl").setLevel(level)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # no prctl: the worker ends at its next report
+        pass
 
 
 def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> None:
+    _die_with_parent()
     _set_torch_threads(torch_threads)
     _quiet_worker_logs()
     if with_progress:
@@ -139,7 +133,7 @@ def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> N
             now = time.monotonic()
             # A final report and an evaluation point are never dropped: the driver
             # keeps the points as the partial curve of a worker that dies later.
-            urgent = bool(info.get("final")) or "eval" in info
+            urgent = bool(info.get("final")) or "eval" in info or "checkpoint" in info
             if urgent or now - last[0] >= _PROGRESS_INTERVAL_S:
                 last[0] = now
                 conn.send(("progress", dict(info)))
@@ -249,6 +243,7 @@ class LocalExecutor:
         *,
         on_progress: ProgressFn | None = None,
         timeouts: Sequence[float | None] | None = None,
+        retries: int = 0,
     ) -> Iterator[tuple[int, Any]]:
         """Yields ``(index, result or TaskFailure)`` in completion order.
 
@@ -258,12 +253,15 @@ class LocalExecutor:
             on_progress: receives ``(index, info)`` for every progress dict.
             timeouts: a wall-clock limit per call (``None`` entries: no limit),
                 instead of the executor's ``timeout_s``.
+            retries: calls again, up to this many times, a call whose worker was
+                killed from outside (see the module's text).
         """
         ctx = mp.get_context(self.start_method)
         with_progress = on_progress is not None or self.heartbeat_s is not None
         if self.start_method == "forkserver":
             ctx.set_forkserver_preload(self.preload)
         pending = deque(enumerate(kwargs_list))
+        attempts = [0] * len(kwargs_list)
         running: dict[int, _Running] = {}
         exiting: list[Any] = []  # workers that answered and are shutting down
         try:
@@ -290,9 +288,13 @@ class LocalExecutor:
                 _wait(handles, timeout=0.5)
                 for index in list(running):
                     outcome = self._poll(index, running[index], on_progress)
-                    if outcome is not None:
-                        exiting.append(running.pop(index).process)
-                        yield index, outcome
+                    if outcome is None:
+                        continue
+                    exiting.append(running.pop(index).process)
+                    if _retry(outcome, attempts, index, retries, on_progress):
+                        pending.appendleft((index, kwargs_list[index]))
+                        continue
+                    yield index, outcome
                 exiting = [p for p in exiting if p.is_alive()]
         finally:
             # Reached on normal end, on an exception in the consumer, and on
@@ -336,6 +338,7 @@ class LocalExecutor:
                 f"the worker process ended without a result ({how or _signal_name(code)}); "
                 "it crashed (a segfault in native code), ran out of memory or was killed",
                 code,
+                retryable=code in _KILLED_FROM_OUTSIDE,
             )
         now = time.monotonic()
         if r.timeout_s is not None and now - r.started > r.timeout_s:
@@ -380,126 +383,6 @@ class LocalExecutor:
         return TaskFailure(kind, error, r.process.exitcode)
 
 
-def _ray_call(fn, kwargs, torch_threads):
-    _set_torch_threads(torch_threads)
-    _quiet_worker_logs()
-    return fn(**kwargs)
-
-
-class RayExecutor:
-    """Runs every call as a Ray task (clusters); ``ray`` is imported on first use.
-
-    Connects to ``address`` (``"auto"`` or ``"ray://host:10001"``); with no address
-    and no Ray running in this process, starts a local instance. Tasks are not
-    retried (``max_retries=0``): a task whose worker dies yields a
-    :class:`TaskFailure` like a local worker would.
-
-    Args:
-        address: the Ray cluster to connect to; ``None`` for a local instance.
-        num_cpus: CPUs reserved per call.
-        num_gpus: GPUs (fraction allowed) reserved per call.
-        timeout_s: wall-clock limit per call; the task is cancelled past it.
-        torch_threads: ``torch.set_num_threads`` in each task.
-        init_kwargs: extra keywords for ``ray.init`` when this executor starts Ray.
-
-    Examples:
-        >>> ex = RayExecutor(init_kwargs={"num_cpus": 2})  # doctest: +SKIP
-        >>> sorted(ex.map(pow, [{"base": 2, "exp": 3}]))  # doctest: +SKIP
-        [(0, 8)]
-    """
-
-    name = "ray"
-
-    def __init__(
-        self,
-        address: str | None = None,
-        *,
-        num_cpus: float = 1,
-        num_gpus: float = 0,
-        timeout_s: float | None = None,
-        torch_threads: int = 1,
-        init_kwargs: dict[str, Any] | None = None,
-    ) -> None:
-        self.address = address
-        self.num_cpus = num_cpus
-        self.num_gpus = num_gpus
-        self.timeout_s = timeout_s
-        self.torch_threads = torch_threads
-        self.init_kwargs = dict(init_kwargs or {})
-
-    def _ray(self):
-        try:
-            import ray
-        except ImportError as err:
-            raise RuntimeError(
-                "--executor ray needs the ray package: pip install 'lesr-torchrl[ray]'"
-            ) from err
-        if not ray.is_initialized():
-            kwargs = {"include_dashboard": False, "log_to_driver": False}
-            kwargs.update(self.init_kwargs)
-            if self.address:
-                kwargs.pop("num_cpus", None)
-                kwargs.pop("num_gpus", None)
-                ray.init(address=self.address, **kwargs)
-            else:
-                ray.init(**kwargs)
-        return ray
-
-    def map(
-        self,
-        fn: Callable[..., Any],
-        kwargs_list: Sequence[dict[str, Any]],
-        *,
-        on_progress: ProgressFn | None = None,
-        timeouts: Sequence[float | None] | None = None,
-    ) -> Iterator[tuple[int, Any]]:
-        ray = self._ray()
-        remote = ray.remote(_ray_call).options(
-            num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_retries=0
-        )
-        refs: dict[Any, tuple[int, float, float | None]] = {}
-        try:
-            # Inside the try: an interruption while submitting cancels what was sent.
-            for index, kwargs in enumerate(kwargs_list):
-                limit = self.timeout_s if timeouts is None else timeouts[index]
-                ref = remote.remote(fn, dict(kwargs), self.torch_threads)
-                refs[ref] = (index, time.monotonic(), limit)
-                if on_progress is not None:
-                    on_progress(index, {"event": "submitted"})
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
-                for ref in ready:
-                    index, _started, _limit = refs.pop(ref)
-                    yield index, self._get(ray, ref)
-                now = time.monotonic()
-                for ref, (index, started, limit) in list(refs.items()):
-                    # Ray queues tasks beyond the cluster's capacity; the clock runs
-                    # from submission, so size the limit for the queue too.
-                    if limit is not None and now - started > limit:
-                        ray.cancel(ref, force=True)
-                        refs.pop(ref)
-                        yield (
-                            index,
-                            TaskFailure(
-                                "timeout",
-                                f"the Ray task ran past its wall-clock limit of {limit:g} s "
-                                "and was cancelled",
-                            ),
-                        )
-        finally:
-            for ref in refs:
-                ray.cancel(ref, force=True)
-
-    @staticmethod
-    def _get(ray, ref) -> Any:
-        try:
-            return ray.get(ref)
-        except ray.exceptions.RayTaskError as err:
-            return TaskFailure("raised", str(err))
-        except ray.exceptions.RayError as err:  # worker crashed, node died, cancelled
-            return TaskFailure("died", f"the Ray worker ended without a result: {err}")
-
-
 def make_executor(
     kind: str,
     *,
@@ -517,7 +400,7 @@ def make_executor(
         kind: ``"local"``, ``"ray"`` or ``"inline"``.
         max_workers: local workers (default: the number of cores).
         timeout_s: wall-clock limit per candidate (local and Ray).
-        heartbeat_s: kill a silent local worker after this many seconds.
+        heartbeat_s: kill a silent worker (local or Ray) after this many seconds.
         memory_mb: kill a local worker past this resident memory.
         ray_address: cluster address for ``"ray"``.
         num_cpus: CPUs per candidate for ``"ray"``.
@@ -534,7 +417,12 @@ def make_executor(
     if kind == "ray":
         init = {"num_cpus": max_workers} if max_workers and not ray_address else {}
         return RayExecutor(
-            ray_address, num_cpus=num_cpus, num_gpus=num_gpus, timeout_s=timeout_s, init_kwargs=init
+            ray_address,
+            num_cpus=num_cpus,
+            num_gpus=num_gpus,
+            timeout_s=timeout_s,
+            heartbeat_s=heartbeat_s,
+            init_kwargs=init,
         )
     if kind == "inline":
         return InlineExecutor()

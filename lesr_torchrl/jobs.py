@@ -98,8 +98,10 @@ def run_candidate(
     Args:
         job: the training.
         progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
-            while training, and with ``{"eval": [step, score]}`` after each
-            evaluation (what the driver keeps as the curve should the worker die).
+            while training, with ``{"eval": [step, score]}`` after each evaluation
+            (what the driver keeps as the curve should the worker die) and with
+            ``{"checkpoint": step}`` after each periodic checkpoint (where a retry
+            goes on from).
 
     Examples:
         >>> run_candidate(TrainJob("no-such-task")).status
@@ -121,7 +123,7 @@ def run_candidate(
             register_task(Task.from_dict(job.task_def), overwrite=True)
         task = get_task(job.task)
         config = TrainConfig(**config_fields)
-        report = on_eval = None
+        report = on_eval = on_checkpoint = None
         if progress is not None:
 
             def report(step, total, steps_per_s, last_score) -> None:
@@ -129,6 +131,9 @@ def run_candidate(
 
             def on_eval(step: int, score: float) -> None:
                 progress({"eval": [int(step), float(score)]})
+
+            def on_checkpoint(step: int) -> None:
+                progress({"checkpoint": int(step)})
 
         result = train(
             task,
@@ -138,6 +143,7 @@ def run_candidate(
             on_eval=on_eval,
             checkpoint=job.checkpoint,
             stop_at=job.stop_at,
+            on_checkpoint=on_checkpoint,
         )
         if job.reward_components and job.checked is not None:
             result.episode_stats["reward_components"] = _reward_components(task, job.checked.code)
@@ -159,12 +165,17 @@ def run_jobs(
     on_progress: Callable[[int, dict], None] | None = None,
     timeouts: Sequence[float | None] | None = None,
     prior_curves: Sequence[Sequence[tuple[int, float]]] | None = None,
+    retries: int = 0,
 ) -> Iterator[tuple[int, CandidateResult]]:
     """Train ``jobs`` on ``executor`` and yield ``(index, result)`` as each ends.
 
-    A job whose worker ended without a result (killed, hung, out of memory, past
-    its wall-clock limit) still yields one: :func:`failure_result`, with the curve
-    the worker reported before it ended.
+    A job whose worker was killed from outside (SIGKILL, SIGTERM, a lost Ray node) is
+    trained again, up to ``retries`` times, from its last checkpoint (a job with a
+    ``checkpoint`` file continues from it; see :func:`~lesr_torchrl.train.train`);
+    ``on_progress`` then receives ``{"event": "retry", "attempt": k, "error": ...,
+    "resumed_from": step}``. A job whose worker ended without a result otherwise
+    (killed past its limits, hung, crashed, or out of retries) still yields one:
+    :func:`failure_result`, with the curve the worker reported before it ended.
 
     Args:
         executor: an executor of :mod:`lesr_torchrl.executors`.
@@ -174,6 +185,8 @@ def run_jobs(
         timeouts: per job, seconds before the executor kills it (``None``: none).
         prior_curves: per job, the curve it continues (a training resumed from its
             checkpoint), kept in front of what its worker reports.
+        retries: how many times a job whose worker was killed from outside is
+            trained again.
 
     Examples:
         >>> from lesr_torchrl.executors import InlineExecutor
@@ -181,20 +194,38 @@ def run_jobs(
         [(0, 'failed')]
     """
     curves = [list(c) for c in prior_curves] if prior_curves else [[] for _ in jobs]
+    # Where each job goes on from if trained again: its last checkpoint's step, else
+    # where it started (the end of its prior curve: a rung continued; 0: the start).
+    saved = [c[-1][0] if c and job.checkpoint else 0 for c, job in zip(curves, jobs, strict=True)]
+    retried = [0] * len(jobs)
 
     def progress(index: int, info: dict) -> None:
         if "eval" in info:  # kept as the curve of a worker that dies later
             curves[index].append((int(info["eval"][0]), float(info["eval"][1])))
+        if "checkpoint" in info:
+            saved[index] = int(info["checkpoint"])
+        if info.get("event") == "retry":
+            retried[index] = int(info.get("attempt", retried[index] + 1))
+            if jobs[index].checkpoint is None:
+                saved[index] = 0
+            # the points past the checkpoint are trained again
+            curves[index] = [p for p in curves[index] if p[0] <= saved[index]]
+            info = {**info, "resumed_from": saved[index]}
         if on_progress is not None:
             on_progress(index, info)
 
     kwargs = [{"job": job} for job in jobs]
+    # an executor of one's own need not know retries until it is asked for them
+    extra = {"retries": retries} if retries else {}
     for index, outcome in executor.map(
-        run_candidate, kwargs, on_progress=progress, timeouts=timeouts
+        run_candidate, kwargs, on_progress=progress, timeouts=timeouts, **extra
     ):
         job = jobs[index]
         if isinstance(outcome, TaskFailure):
-            yield index, failure_result(outcome, job.task, job.config, curves[index])
+            result = failure_result(outcome, job.task, job.config, curves[index])
+            if retried[index]:
+                result.error += f" (after {retried[index]} retries from its checkpoint)"
+            yield index, result
         elif isinstance(outcome, CandidateResult):
             yield index, outcome
         else:  # a worker of an earlier version: the dict form

@@ -38,6 +38,7 @@ __all__ = [
     "FinalSummary",
     "RaceRecord",
     "RungRecord",
+    "TrainPlan",
     "TrainSummary",
 ]
 
@@ -215,6 +216,29 @@ class RaceRecord:
         values = _known(cls, d)
         values["rungs"] = [RungRecord.from_dict(r) for r in d.get("rungs") or []]
         return cls(**values)
+
+
+@dataclass
+class TrainPlan:
+    """The ``train.json`` of ``lesr train``, written before any training: what
+    ``lesr train --resume DIR`` needs to continue the run (the task, the label of the
+    pair, and per seed the :class:`~lesr_torchrl.jobs.TrainJob` fields less its
+    paths, which are the directory's own)."""
+
+    task: str
+    code: str | None = None
+    jobs: list[dict[str, Any]] = field(default_factory=list)
+    workers: int = 1
+    heartbeat_s: float = 300.0
+    memory_mb: float = 8192.0
+    retries: int = 2
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainPlan:
+        return cls(**_known(cls, d))
 
 
 @dataclass

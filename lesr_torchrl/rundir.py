@@ -42,7 +42,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from lesr_torchrl.records import BestSummary, CheckRecord, FinalSummary, RaceRecord
+from lesr_torchrl.records import BestSummary, CheckRecord, FinalSummary, RaceRecord, TrainPlan
 from lesr_torchrl.results import CandidateResult
 
 __all__ = [
@@ -58,6 +58,7 @@ __all__ = [
     "RESPONSE",
     "RESULT",
     "SUMMARY",
+    "TRAIN_PLAN",
     "TRANSCRIPT",
     "append_event",
     "best_dir",
@@ -78,12 +79,14 @@ __all__ = [
     "read_json",
     "read_race",
     "read_result",
+    "read_train_plan",
     "write_best",
     "write_check",
     "write_final",
     "write_json",
     "write_race",
     "write_result",
+    "write_train_plan",
     "write_text",
 ]
 
@@ -98,8 +101,12 @@ CODE = "code.py"
 CHECK = "check.json"
 RESULT = "result.json"
 CURVE = "curve.csv"
-# A raced candidate's training state at its last rung end (deleted once the race ends).
+# A training's state (lesr_torchrl.checkpoint): a raced candidate's at its last rung
+# end (deleted once the race ends), a long one's every checkpoint_every steps (deleted
+# once its result is written).
 CHECKPOINT = "checkpoint.pt"
+# What `lesr train` trains, written first (lesr train --resume reads it).
+TRAIN_PLAN = "train.json"
 # The analysis of one iteration, in its directory.
 FEEDBACK = "feedback.md"
 # The race of one iteration (--schedule halving): its rungs, scores and survivors.
@@ -336,6 +343,16 @@ def read_final(run_dir: str | os.PathLike[str], *, default: Any = _MISSING) -> F
 def write_final(run_dir: str | os.PathLike[str], summary: FinalSummary) -> Path:
     """Write ``final/summary.json``."""
     return write_json(final_dir(Path(run_dir)) / SUMMARY, summary.to_dict())
+
+
+def read_train_plan(directory: str | os.PathLike[str]) -> TrainPlan:
+    """The :class:`~lesr_torchrl.records.TrainPlan` of a ``lesr train`` directory."""
+    return _read_record(Path(directory) / TRAIN_PLAN, TrainPlan.from_dict, _MISSING)
+
+
+def write_train_plan(directory: str | os.PathLike[str], plan: TrainPlan) -> Path:
+    """Write the ``train.json`` of a ``lesr train`` directory."""
+    return write_json(Path(directory) / TRAIN_PLAN, plan.to_dict())
 
 
 def read_race(folder: str | os.PathLike[str], *, default: Any = _MISSING) -> RaceRecord:

@@ -73,6 +73,7 @@ def train(
     on_eval: Callable[[int, float], None] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
     stop_at: int | None = None,
+    on_checkpoint: Callable[[int], None] | None = None,
 ) -> CandidateResult:
     """Train one pair of functions (or the baseline) and return its result record.
 
@@ -96,17 +97,20 @@ def train(
         progress: called after each collector batch (and every few hundred
             evaluation steps) with ``(step, total_steps, steps_per_s, last_score)``.
         on_eval: called with ``(step, score)`` after each evaluation.
-        checkpoint: a file of this training's state. When it exists the training
-            continues from it (networks, optimizers, replay buffer, random generators,
-            curve and counters; the env starts a new episode) instead of starting;
-            when the run stops sound (status ``ok``) the state is written there, so a
-            later call continues. The checkpoint must be of this task, pair and
-            training configuration (wall-clock, memory and logging settings may
-            differ).
+        checkpoint: a file (a local path or a URI, see :mod:`lesr_torchrl.checkpoint`)
+            of this training's state. When it exists the training continues from it
+            (networks, optimizers, replay buffer, random generators, curve and
+            counters; the env starts a new episode) instead of starting; every
+            ``config.checkpoint_every`` env steps and when the run stops sound (status
+            ``ok``) the state is written there, so a later call continues. The
+            checkpoint must be of this task, pair and training configuration
+            (wall-clock, memory, logging and checkpoint settings may differ).
         stop_at: stop after this many env steps (of ``config.steps``, which still
             sets every schedule: the random phase, PPO's learning-rate decay), with
             an evaluation there; ``None``: ``config.steps``. With ``checkpoint``
             this trains one stretch of a longer training (a rung of a race).
+        on_checkpoint: called with the env step of each periodic checkpoint once it
+            is written.
 
     Raises:
         ValueError: ``stop_at`` is not in ``1..config.steps``, or ``checkpoint``
@@ -146,13 +150,14 @@ def train(
     if stop_at is not None and not 1 <= stop_at <= config.steps:
         raise ValueError(f"stop_at={stop_at!r}: must be in 1..steps ({config.steps})")
     saved = None
-    if checkpoint is not None and Path(checkpoint).exists():
-        from lesr_torchrl.checkpoint import load_for
+    if checkpoint is not None:
+        from lesr_torchrl.checkpoint import checkpoint_exists, load_for
 
-        saved = load_for(checkpoint, _identity(task, code, result.config))
+        if checkpoint_exists(checkpoint):
+            saved = load_for(checkpoint, _identity(task, code, result.config))
     threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
-    run = _Run(task, code, config, result, start, progress, on_eval)
+    run = _Run(task, code, config, result, start, progress, on_eval, on_checkpoint)
     run.checkpoint, run.saved = checkpoint, saved
     run.end = config.steps if stop_at is None else stop_at
     from lesr_torchrl.transforms import CandidateFunctionError, CandidateTimeoutError

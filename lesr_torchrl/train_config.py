@@ -92,6 +92,12 @@ class TrainConfig:
             (Fujimoto ``eval_env.seed(seed + 100)``).
         score_last: the score is the mean of the last ``score_last`` evaluations
             (our choice: 5, i.e. the last 25k steps at the default ``eval_every``).
+        checkpoint_every: env steps between two checkpoints of a training given a
+            checkpoint file (``lesr train``, the search): the run's whole state (learner,
+            replay buffer, generators, monitor, curve), written atomically over the last
+            one, so a killed run continues from there (``lesr train --resume``). ``None``:
+            every 50,000 steps for runs of 200,000 steps or more (a write of about 0.5 s
+            per ~6 min of training here), none for shorter ones; ``0``: none.
         time_limit_s: wall-clock limit of the run; past it the run stops with status
             ``"timeout"`` and its partial result. ``None``: no limit.
         call_limit_s: per-call time limit of ``revise_state`` / ``intrinsic_reward``; a
@@ -154,6 +160,7 @@ class TrainConfig:
     eval_episodes: int | None = None
     eval_seed_offset: int = 100
     score_last: int = 5
+    checkpoint_every: int | None = None
     time_limit_s: float | None = None
     call_limit_s: float | None = None
     memory_limit_mb: float | None = None
@@ -195,7 +202,28 @@ class TrainConfig:
                 if self.eval_episodes is None
                 else self.eval_episodes
             ),
+            checkpoint_every=(
+                auto_checkpoint_every(self.steps)
+                if self.checkpoint_every is None
+                else self.checkpoint_every
+            ),
         )
+
+
+# The automatic checkpoint period, and the run length from which it applies.
+CHECKPOINT_EVERY = 50_000
+CHECKPOINT_FROM_STEPS = 200_000
+
+
+def auto_checkpoint_every(steps: int) -> int:
+    """``checkpoint_every=None`` for a run of ``steps``: 50,000 from 200,000 steps on,
+    else 0 (none).
+
+    Examples:
+        >>> auto_checkpoint_every(800_000), auto_checkpoint_every(10_000)
+        (50000, 0)
+    """
+    return CHECKPOINT_EVERY if steps >= CHECKPOINT_FROM_STEPS else 0
 
 
 # What each field accepts: (kind, lowest value or allowed choices); "int?" etc. also
@@ -231,6 +259,7 @@ _FIELD_RULES: dict[str, tuple[str, Any]] = {
     "eval_episodes": ("int?", 1),
     "eval_seed_offset": ("int", 0),
     "score_last": ("int", 1),
+    "checkpoint_every": ("int?", 0),
     "time_limit_s": ("float?", 0.0),
     "call_limit_s": ("float?", 0.0),
     "memory_limit_mb": ("float?", 1.0),

@@ -50,9 +50,20 @@ _BAD_FRACTION_MIN_STATES = 1000
 class _Run:
     """State of one run, so that a partial result survives any way the loop ends."""
 
-    def __init__(self, task, code, config: TrainConfig, result, start, progress, on_eval=None):
+    def __init__(
+        self,
+        task,
+        code,
+        config: TrainConfig,
+        result,
+        start,
+        progress,
+        on_eval=None,
+        on_checkpoint=None,
+    ):
         self.task, self.code, self.cfg, self.result = task, code, config, result
         self.start, self.progress_fn, self.on_eval = start, progress, on_eval
+        self.on_checkpoint = on_checkpoint
         self.env = self.eval_env = self.collector = self.monitor = self.logger = None
         self.buffer = None
         self.parts = None
@@ -71,6 +82,7 @@ class _Run:
         self.updates = 0
         self.prior_wall_s = 0.0
         self.segments: list[list[int]] = []
+        self.last_checkpoint = 0  # the env step of the last periodic checkpoint
 
     # -- setup -------------------------------------------------------------------
     def _build(self) -> None:
@@ -91,6 +103,7 @@ class _Run:
         )
         if self.saved is not None:
             self.start_frames = self.frames = int(self.saved["frames"])
+            self.last_checkpoint = self.start_frames
         # A continued training starts a new episode, on a reset stream of its own.
         self.env = make_env(self.task, self.code, seed=cfg.seed + self.start_frames, **kwargs)
         # The evaluation's episodes are played side by side (one policy call per step).
@@ -153,14 +166,14 @@ class _Run:
     # -- continuing a training ---------------------------------------------------
     def _restore(self, rb) -> None:
         """Load the checkpoint's state into the freshly built run (before its loop)."""
-        from lesr_torchrl.checkpoint import set_rng_state
+        from lesr_torchrl.checkpoint import load_buffer_state, set_rng_state
 
         state = self.saved
         if state is None:
             return
         self.parts.load_state_dict(state["learner"])
         if rb is not None:
-            rb.load_state_dict(state["buffer"])
+            load_buffer_state(rb, state["buffer"])
         self.monitor.load_state_dict(state["monitor"])
         book = state["run"]
         self.updates = int(book["updates"])
@@ -188,7 +201,7 @@ class _Run:
     def _save(self) -> None:
         import torch
 
-        from lesr_torchrl.checkpoint import rng_state, save_checkpoint
+        from lesr_torchrl.checkpoint import buffer_state, rng_state, save_checkpoint
 
         stats = self.result.episode_stats
         book = {
@@ -216,12 +229,26 @@ class _Run:
             "identity": _identity(self.task, self.code, self.result.config),
             "frames": self.frames,
             "learner": self.parts.state_dict(),
-            "buffer": None if self.buffer is None else self.buffer.state_dict(),
+            "buffer": None if self.buffer is None else buffer_state(self.buffer),
             "monitor": self.monitor.state_dict(),
             "rng": rng_state(),
             "run": book,
         }
         save_checkpoint(self.checkpoint, state)
+
+    def _periodic_checkpoint(self) -> None:
+        """Every ``checkpoint_every`` env steps (at the first batch end past each
+        multiple, so the batches stay those of a run without checkpoints), the state a
+        killed run continues from."""
+        every = self.cfg.checkpoint_every
+        if not every or self.checkpoint is None or self.frames >= self.end:
+            return
+        if self.frames < (self.last_checkpoint // every + 1) * every:
+            return
+        self._save()
+        self.last_checkpoint = self.frames
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(self.frames)
 
     def _off_policy(self) -> None:
         from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -275,6 +302,7 @@ class _Run:
             self._report()
             self._check_time()
             self._check_bounds()
+            self._periodic_checkpoint()
             if self.frames >= end:
                 break
 
@@ -305,6 +333,7 @@ class _Run:
             self._report()
             self._check_time()
             self._check_bounds()
+            self._periodic_checkpoint()
             if self.frames >= end:
                 break
 

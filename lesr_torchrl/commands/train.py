@@ -4,7 +4,10 @@ Every :class:`~lesr_torchrl.train.TrainConfig` field is an option (``--random-st
 ``--batch-size``, ``--eval-every``, ``--loss fast|stock``, ...), with the help text
 of the field's documentation. Results land in ``OUT/seed_<s>/{result.json,
 curve.csv}`` (plus torchrl's CSV logs under ``OUT/seed_<s>/logs``) and
-``OUT/summary.json``.
+``OUT/summary.json``; ``OUT/train.json`` (written first) holds what is trained, and
+``OUT/seed_<s>/checkpoint.pt`` a long seed's state every ``--checkpoint-every`` steps
+until its result is written, so ``lesr train --resume OUT`` continues a killed run:
+every seed without a result from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ examples:
   lesr train --task Hopper-v5 --code best.py --algo sac --seeds 0 1 2
   lesr train --task FetchPush --code answer.md --random-steps 1000 --eval-every 2000
   lesr train --task HalfCheetah-v5 --loss stock                 torchrl's TD3Loss unchanged
+  lesr train --resume runs/train-Hopper-v5-20261221-101500      continue a killed run
 """
 
 # TrainConfig fields without a flag: --seeds, --out and --worker-memory-mb set them.
@@ -31,6 +35,10 @@ _EXCLUDED = ("seed", "log_dir", "memory_limit_mb")
 # Each seed trains in a child process watched from here (see lesr_torchrl.executors).
 _HEARTBEAT_S = 300.0
 _MEMORY_MB = 8192.0
+# Times a seed whose process was killed from outside is trained again from its checkpoint.
+_RETRIES = 2
+# The flags of a run's own settings: refused with --resume, which reads them from train.json.
+_FIXED_BY_RESUME = ("task", "code", "seeds", "out", "task_file")
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -49,23 +57,36 @@ def register(subparsers) -> argparse.ArgumentParser:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--task", required=True, help="task id (see `lesr tasks`)")
+    parser.add_argument("--task", help="task id (see `lesr tasks`); required unless --resume")
     parser.add_argument(
         "--code",
         metavar="FILE",
         help="an LLM answer or a .py module defining revise_state and intrinsic_reward "
         "(checked first); omit for the baseline",
     )
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds to train")
+    parser.add_argument("--seeds", type=int, nargs="+", help="seeds to train (default: 0)")
     parser.add_argument(
         "--out", metavar="DIR", help="output directory (default: runs/train-<task>-<stamp>)"
     )
     parser.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the run in DIR (a killed `lesr train`): every seed without a result "
+        "goes on from its last checkpoint, with the run's own settings",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
-        default=1,
         metavar="N",
         help="seeds trained at once, each in its own process (default: 1)",
+    )
+    parser.add_argument(
+        "--candidate-retries",
+        type=int,
+        metavar="N",
+        help="times a seed whose process was killed from outside (SIGKILL, SIGTERM: the "
+        "OS's out-of-memory killer, a preemption) is trained again from its last "
+        f"checkpoint before it is recorded failed (default: {_RETRIES})",
     )
     parser.add_argument(
         "--task-file",
@@ -77,7 +98,6 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--heartbeat-timeout",
         type=float,
-        default=_HEARTBEAT_S,
         metavar="SECONDS",
         help="stop a seed whose process reports no progress for this long (default: "
         f"{_HEARTBEAT_S:g})",
@@ -85,7 +105,6 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--worker-memory-mb",
         type=float,
-        default=_MEMORY_MB,
         metavar="MIB",
         help=f"resident-memory limit of each seed's process (default: {_MEMORY_MB:g})",
     )
@@ -137,66 +156,57 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from lesr_torchrl import rundir
-    from lesr_torchrl.commands._flags import config_kwargs
     from lesr_torchrl.executors import LocalExecutor
     from lesr_torchrl.jobs import TrainJob, run_jobs
     from lesr_torchrl.records import TrainSummary
     from lesr_torchrl.results import CandidateResult
-    from lesr_torchrl.tasks import get_task, load_task_file
     from lesr_torchrl.train import TrainConfig, save_result
 
     console = Console(stderr=True)
     # Everything a person typed is checked before anything is written.
-    try:
-        for path in args.task_file:
-            load_task_file(path, overwrite=True)
-        task = get_task(args.task)
-    except (KeyError, ValueError, OSError) as err:
-        return _fail(console, str(err.args[0] if err.args else err))
-    if len(set(args.seeds)) != len(args.seeds):
-        return _fail(console, f"--seeds {' '.join(map(str, args.seeds))}: a seed is repeated")
-    if args.workers < 1:
-        return _fail(console, f"--workers {args.workers}: must be >= 1")
-    for name in ("heartbeat_timeout", "worker_memory_mb"):
-        value = getattr(args, name)
-        if not value > 0:
-            return _fail(console, f"--{name.replace('_', '-')} {value:g}: must be > 0")
-    given = config_kwargs(args, TrainConfig, exclude=_EXCLUDED)
-    configs = []
-    for seed in args.seeds:
-        try:
-            configs.append(TrainConfig(**given, seed=seed, memory_limit_mb=args.worker_memory_mb))
-        except ValueError as err:
-            message = _flag_message(str(err).replace("TrainConfig.", "--"))
-            return _fail(console, message.replace("--seed ", "--seeds ", 1))
-    code = None
-    if args.code:
-        from lesr_torchrl.codegen import check_answer
-
-        text = _read_code(console, args.code)
-        if text is None:
-            return 2
-        verdict = check_answer(text, task)
-        if not verdict.accepted:
-            console.print(f"{args.code} was rejected ({verdict.stage}):", style="red", markup=False)
-            console.print(verdict.reason, markup=False, highlight=False)
-            return 2
-        code = verdict.checked
-    out = Path(args.out or f"runs/train-{task.id}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
-    if code is not None:
-        rundir.write_text(out / rundir.CODE, code.code)
-    jobs = []
-    for cfg in configs:
-        fields = dataclasses.asdict(cfg)
-        fields["log_dir"] = str(out / f"seed_{cfg.seed}")
-        jobs.append(TrainJob(task=task.id, config=fields, checked=code, task_def=task.to_dict()))
+    problem = _check_settings(args)
+    if problem:
+        return _fail(console, problem)
+    planned = _resume(args) if args.resume else _plan(console, args)
+    if isinstance(planned, str):
+        return _fail(console, planned)
+    if planned is None:
+        return 2
+    out, task, plan, code = planned
+    configs = [TrainConfig(**job["config"]) for job in plan.jobs]
+    done: dict[int, CandidateResult] = {}
+    jobs, todo = [], []
+    for index, cfg in enumerate(configs):
+        d = out / f"seed_{cfg.seed}"
+        previous = rundir.read_result(d, default=None) if args.resume else None
+        if previous is not None:
+            done[index] = previous
+            continue
+        fields = dict(plan.jobs[index]["config"], log_dir=str(d))
+        jobs.append(
+            TrainJob(
+                task=task.id,
+                config=fields,
+                checked=code,
+                task_def=task.to_dict(),
+                checkpoint=str(d / rundir.CHECKPOINT),
+            )
+        )
+        todo.append(index)
+    if args.resume:
+        went_on = [configs[i].seed for i in todo]
+        console.print(
+            f"resuming {out}: seeds {' '.join(map(str, went_on)) or '(none)'} to train, "
+            f"{len(done)} with a result",
+            markup=False,
+            highlight=False,
+        )
     executor = LocalExecutor(
-        args.workers,
-        heartbeat_s=args.heartbeat_timeout,
+        plan.workers,
+        heartbeat_s=plan.heartbeat_s,
         # The trainer stops itself at memory_limit_mb with its partial result; the
         # executor kills the process only if that fails.
-        memory_mb=args.worker_memory_mb * 1.25,
+        memory_mb=plan.memory_mb * 1.25,
     )
     columns = (
         TextColumn("[bold]{task.description}"),
@@ -206,16 +216,29 @@ def run(args: argparse.Namespace) -> int:
         TextColumn("score {task.fields[score]}"),
         TimeRemainingColumn(),
     )
-    results: dict[int, CandidateResult] = {}
+    results: dict[int, CandidateResult] = dict(done)
     with Progress(*columns, console=console, disable=args.no_progress) as bar:
         tids = [
             bar.add_task(
-                f"{task.id} {cfg.algo} seed {cfg.seed}", total=cfg.steps, rate=0.0, score="-"
+                f"{task.id} {configs[i].algo} seed {configs[i].seed}",
+                total=configs[i].steps,
+                rate=0.0,
+                score="-",
             )
-            for cfg in configs
+            for i in todo
         ]
 
         def progress(index: int, info: dict) -> None:
+            if info.get("event") == "retry":
+                bar.console.print(
+                    f"seed {configs[todo[index]].seed}: {_one_line(info.get('error', ''))}; "
+                    f"trained again from step {info.get('resumed_from', 0):,} "
+                    f"(retry {info.get('attempt')} of {plan.retries})",
+                    style="yellow",
+                    markup=False,
+                    highlight=False,
+                    soft_wrap=True,
+                )
             if "steps" in info:
                 score = info.get("score")
                 shown = "-" if score is None or score != score else f"{score:.4g}"
@@ -223,10 +246,12 @@ def run(args: argparse.Namespace) -> int:
                     tids[index], completed=info["steps"], rate=info.get("sps", 0.0), score=shown
                 )
 
-        for index, result in run_jobs(executor, jobs, on_progress=progress):
-            cfg = configs[index]
+        for index, result in run_jobs(executor, jobs, on_progress=progress, retries=plan.retries):
+            cfg = configs[todo[index]]
             save_result(result, out / f"seed_{cfg.seed}")
-            results[index] = result
+            # the result is the seed's last word: its checkpoint is not needed any more
+            (out / f"seed_{cfg.seed}" / rundir.CHECKPOINT).unlink(missing_ok=True)
+            results[todo[index]] = result
             if result.status != "ok":
                 bar.console.print(
                     f"seed {cfg.seed}: {result.status}: {_one_line(result.error)}",
@@ -237,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
                 )
     ordered = [results[i] for i in range(len(configs))]
     table = Table(
-        title=f"{task.id} · {configs[0].algo} · {'pair ' + args.code if args.code else 'baseline'}"
+        title=f"{task.id} · {configs[0].algo} · {'pair ' + plan.code if plan.code else 'baseline'}"
     )
     for col in ("seed", "status", "score", "steps", "wall time (s)"):
         table.add_column(col, justify="right")
@@ -251,8 +276,8 @@ def run(args: argparse.Namespace) -> int:
     summary = TrainSummary(
         task=task.id,
         algo=configs[0].algo,
-        code=args.code,
-        seeds=list(args.seeds),
+        code=plan.code,
+        seeds=[cfg.seed for cfg in configs],
         scores=[r.score for r in ordered],
         statuses=[r.status for r in ordered],
         score_mean=mean,
@@ -262,6 +287,144 @@ def run(args: argparse.Namespace) -> int:
     rundir.write_text(out / rundir.SUMMARY, json.dumps(summary.to_dict(), indent=2) + "\n")
     console.print(f"results in {out}", markup=False, highlight=False)
     return 0 if all(r.status == "ok" for r in ordered) else 1
+
+
+def _check_settings(args: argparse.Namespace) -> str:
+    """Why the per-process flags are wrong ("" when they are not)."""
+    for name in ("workers", "candidate_retries"):
+        value = getattr(args, name)
+        lowest = 1 if name == "workers" else 0
+        if value is not None and value < lowest:
+            return f"--{name.replace('_', '-')} {value}: must be >= {lowest}"
+    for name in ("heartbeat_timeout", "worker_memory_mb"):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            return f"--{name.replace('_', '-')} {value:g}: must be > 0"
+    return ""
+
+
+def _plan(console, args: argparse.Namespace):
+    """A new run: its directory, task, plan (written to train.json) and checked pair;
+    a one-line problem, or ``None`` once a rejection was printed."""
+    from lesr_torchrl import rundir
+    from lesr_torchrl.commands._flags import config_kwargs
+    from lesr_torchrl.records import TrainPlan
+    from lesr_torchrl.tasks import get_task, load_task_file
+    from lesr_torchrl.train import TrainConfig
+
+    if not args.task:
+        return "--task is required (or --resume DIR to continue a run)"
+    try:
+        for path in args.task_file:
+            load_task_file(path, overwrite=True)
+        task = get_task(args.task)
+    except (KeyError, ValueError, OSError) as err:
+        return str(err.args[0] if err.args else err)
+    seeds = args.seeds if args.seeds is not None else [0]
+    if len(set(seeds)) != len(seeds):
+        return f"--seeds {' '.join(map(str, seeds))}: a seed is repeated"
+    memory = _MEMORY_MB if args.worker_memory_mb is None else args.worker_memory_mb
+    given = config_kwargs(args, TrainConfig, exclude=_EXCLUDED)
+    configs = []
+    for seed in seeds:
+        try:
+            configs.append(TrainConfig(**given, seed=seed, memory_limit_mb=memory))
+        except ValueError as err:
+            message = _flag_message(str(err).replace("TrainConfig.", "--"))
+            return message.replace("--seed ", "--seeds ", 1)
+    code = None
+    if args.code:
+        from lesr_torchrl.codegen import check_answer
+
+        text = _read_code(console, args.code)
+        if text is None:
+            return None
+        verdict = check_answer(text, task)
+        if not verdict.accepted:
+            console.print(f"{args.code} was rejected ({verdict.stage}):", style="red", markup=False)
+            console.print(verdict.reason, markup=False, highlight=False)
+            return None
+        code = verdict.checked
+    out = Path(args.out or f"runs/train-{task.id}-{time.strftime('%Y%m%d-%H%M%S')}")
+    if (out / rundir.TRAIN_PLAN).exists():
+        return f"--out {out}: a run is there already; continue it with --resume {out}"
+    out.mkdir(parents=True, exist_ok=True)
+    if code is not None:
+        rundir.write_text(out / rundir.CODE, code.code)
+    plan = TrainPlan(
+        task=task.id,
+        code=args.code,
+        jobs=[{"config": dataclasses.asdict(cfg)} for cfg in configs],
+        workers=args.workers or 1,
+        heartbeat_s=_HEARTBEAT_S if args.heartbeat_timeout is None else args.heartbeat_timeout,
+        memory_mb=memory,
+        retries=_RETRIES if args.candidate_retries is None else args.candidate_retries,
+    )
+    plan.jobs[0]["task_def"] = task.to_dict()
+    rundir.write_train_plan(out, plan)
+    return out, task, plan, code
+
+
+def _resume(args: argparse.Namespace):
+    """A killed run: its directory, task, plan (per-process flags given now win) and
+    checked pair, read back; or a one-line problem."""
+    from lesr_torchrl import rundir
+    from lesr_torchrl.tasks import register_task
+    from lesr_torchrl.tasks.base import Task
+
+    given = [f"--{n.replace('_', '-')}" for n in _FIXED_BY_RESUME if getattr(args, n, None)]
+    given += [f"--{n.replace('_', '-')}" for n in _config_flags_given(args)]
+    if given:
+        return (
+            f"--resume continues the run with its own settings; drop {', '.join(given)} "
+            "(only --workers, --candidate-retries, --heartbeat-timeout, --worker-memory-mb "
+            "and --no-progress may change)"
+        )
+    out = Path(args.resume)
+    if not (out / rundir.TRAIN_PLAN).is_file():
+        return f"--resume {out}: no {rundir.TRAIN_PLAN} there (not a `lesr train` directory)"
+    try:
+        plan = rundir.read_train_plan(out)
+        task = Task.from_dict(plan.jobs[0]["task_def"])
+        register_task(task, overwrite=True)
+        code = None
+        if plan.code is not None:
+            source = (out / rundir.CODE).read_text(encoding="utf-8")
+            code = _recheck(source, task)
+    except (ValueError, KeyError, IndexError, TypeError, OSError) as err:
+        return f"--resume {out}: {err}"
+    if isinstance(code, str):
+        return f"--resume {out}: its {rundir.CODE} {code}"
+    for name, field_name in (
+        ("workers", "workers"),
+        ("heartbeat_timeout", "heartbeat_s"),
+        ("worker_memory_mb", "memory_mb"),
+        ("candidate_retries", "retries"),
+    ):
+        if getattr(args, name) is not None:
+            setattr(plan, field_name, getattr(args, name))
+    for job in plan.jobs:
+        job["config"]["memory_limit_mb"] = plan.memory_mb
+    return out, task, plan, code
+
+
+def _recheck(source: str, task):
+    """The run's pair checked again (the checker is the only way to a CheckedCode), or
+    why it no longer passes."""
+    from lesr_torchrl.codegen import check_code
+
+    verdict = check_code(source, task)
+    return verdict.checked if verdict.accepted else f"is rejected now ({verdict.stage})"
+
+
+def _config_flags_given(args: argparse.Namespace) -> list[str]:
+    from lesr_torchrl.commands._flags import config_kwargs
+    from lesr_torchrl.train import TrainConfig
+
+    try:
+        return sorted(config_kwargs(args, TrainConfig, exclude=_EXCLUDED))
+    except ValueError:
+        return ["(a KEY=VALUE flag)"]
 
 
 def _flag_message(message: str) -> str:

@@ -147,8 +147,19 @@ class SearchConfig:
             from the budget (:func:`training_limit_s`: 5x the time at 130 steps/s, at
             least 600 s); 0 or ``inf``: none. The trainer stops itself there with its
             partial result (status ``timeout``).
-        heartbeat_timeout_s: a local worker that reports no progress for this long is
-            killed and its candidate recorded as hung (status ``timeout``).
+        heartbeat_timeout_s: a worker (local, or a Ray task once it started) that
+            reports no progress for this long is killed and its candidate recorded as
+            hung (status ``timeout``).
+        candidate_retries: times a training whose worker was killed from outside
+            (SIGKILL, SIGTERM: the OS's out-of-memory killer, a preemption; a lost Ray
+            node) is trained again from its last checkpoint before it is recorded
+            ``failed``; a failure of its own (its exception, a crash, a timeout, a
+            memory or heartbeat kill, ``invalid``) is not retried.
+        checkpoint_dir: where the trainings' checkpoints go: a local directory or a
+            URI ``fsspec`` opens (``s3://bucket/ckpt``, ``gs://...``), under
+            ``<checkpoint_dir>/<run name>/<candidate>/``; reachable from every worker,
+            so the race and the retries work on a Ray cluster without a shared disk.
+            ``None``: in each candidate's directory of the run.
         worker_memory_mb: resident-memory limit of each training in MiB: past it the
             training stops with status ``failed`` (``memory: ...``); a worker that
             does not stop is killed at 1.25x.
@@ -197,6 +208,8 @@ class SearchConfig:
     max_retries_per_slot: int = 2
     candidate_timeout_s: float | None = None
     heartbeat_timeout_s: float = 300.0
+    candidate_retries: int = 2
+    checkpoint_dir: str | None = None
     worker_memory_mb: float = 8192.0
     check_timeout_s: float = 60.0
     out: str | None = None
@@ -246,6 +259,16 @@ class SearchConfig:
         make_schedule(self).check()  # ValueError: e.g. halving's rungs too fine
         if self.max_retries_per_slot < 0:
             raise ValueError("max_retries_per_slot must be >= 0")
+        retries = self.candidate_retries
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise ValueError(
+                f"candidate_retries (--candidate-retries) must be a whole number >= 0, "
+                f"got {retries!r}"
+            )
+        if self.checkpoint_dir is not None:
+            from lesr_torchrl.checkpoint import check_location
+
+            check_location(self.checkpoint_dir)
         if self.max_workers is not None and self.max_workers < 1:
             raise ValueError("max_workers (--workers) must be >= 1")
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lesr_torchrl import rundir
+from lesr_torchrl.checkpoint import remove_checkpoint
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.executors import make_executor
 from lesr_torchrl.jobs import TrainJob, run_jobs
@@ -52,9 +53,9 @@ from lesr_torchrl.search.config import (
 from lesr_torchrl.search.feedback import monitor_mode, visible_feedback
 from lesr_torchrl.search.methods import make_method
 from lesr_torchrl.search.progress import ProgressHook, ProgressView
-from lesr_torchrl.search.racing import reached
 from lesr_torchrl.search.schedules import make_schedule
 from lesr_torchrl.search.selection import final_summary, search_steps, select_best
+from lesr_torchrl.search.trainings import prior_curve, trained, with_checkpoint
 
 if TYPE_CHECKING:
     from lesr_torchrl.llm.base import RequestContext
@@ -438,10 +439,13 @@ class _Search:
             reward_components=self.method.reward_components and checked is not None,
         )
 
+    def _checkpointed(self, key: str, d: Path, job: TrainJob) -> TrainJob:
+        return with_checkpoint(job, key, d, self.run_dir.name, self.config.checkpoint_dir)
+
     def _run_jobs(self, jobs: dict[str, tuple[Path, TrainJob]], view: ProgressView) -> None:
         """Train every job whose result.json is missing (or, for a rung of a race, has
         not reached the rung's ``stop_at``); write each as it ends."""
-        todo = [(key, d, job) for key, (d, job) in jobs.items() if not _trained(d, job)]
+        todo = [(key, d, job) for key, (d, job) in jobs.items() if not trained(d, job)]
         if not todo:
             return
         keys = [key for key, _, _ in todo]
@@ -453,6 +457,10 @@ class _Search:
             view.add(key, int(job.stop_at or job.config.get("steps", 0)))
 
         def on_progress(index: int, info: dict[str, Any]) -> None:
+            if info.get("event") == "retry":  # a worker killed from outside: again
+                event = {"event": "train_retry", "key": keys[index]}
+                event.update({k: info.get(k) for k in ("attempt", "resumed_from", "error")})
+                rundir.append_event(self.run_dir, event)
             if "eval" not in info:  # run_jobs keeps the curve
                 view.update(keys[index], info)
 
@@ -466,11 +474,14 @@ class _Search:
             on_progress=on_progress,
             timeouts=timeouts,
             # a continued training's curve starts with the curve of its rungs before
-            prior_curves=[_prior_curve(d, job) for _, d, job in todo],
+            prior_curves=[prior_curve(d, job) for _, d, job in todo],
+            retries=self.config.candidate_retries,
         )
         for index, result in results:
             key, d, job = todo[index]
             rundir.write_result(d, result)
+            if job.checkpoint and (job.stop_at is None or result.status != "ok"):
+                remove_checkpoint(job.checkpoint)  # its result is its last word
             rundir.append_event(
                 self.run_dir,
                 {"event": "train_end", "key": key, "status": result.status, "score": result.score},
@@ -490,7 +501,8 @@ class _Search:
                     mode=self.method.mode,
                 )
                 d = rundir.candidate_dir(self.run_dir, it, slot.sample)
-                jobs[rundir.candidate_key(it, slot.sample)] = (d, job)
+                key = rundir.candidate_key(it, slot.sample)
+                jobs[key] = (d, self._checkpointed(key, d, job))
         self.schedule.train(
             rundir.iteration_dir(self.run_dir, it),
             jobs,
@@ -554,10 +566,12 @@ class _Search:
                     checked, steps=n_final, seed=seed, mode=self.method.final_mode
                 )
                 key = rundir.final_key("best", seed)
-                jobs[key] = (rundir.final_run_dir(self.run_dir, "best", seed), job)
+                d = rundir.final_run_dir(self.run_dir, "best", seed)
+                jobs[key] = (d, self._checkpointed(key, d, job))
             job = self._train_job(None, steps=baseline_steps, seed=seed, mode="baseline")
             key = rundir.final_key("baseline", seed)
-            jobs[key] = (rundir.final_run_dir(self.run_dir, "baseline", seed), job)
+            d = rundir.final_run_dir(self.run_dir, "baseline", seed)
+            jobs[key] = (d, self._checkpointed(key, d, job))
         self._run_jobs(jobs, view)
         cfg = self.config
         summary = final_summary(
@@ -581,19 +595,3 @@ class _Search:
         if self.config.final_budget == "equal":
             return search_steps + self.config.n_final
         return self.config.n_final
-
-
-def _trained(d: Path, job: TrainJob) -> bool:
-    """``job``'s result is on disk: its result.json exists and, for a rung of a race,
-    reached the rung (or the candidate stopped unsound)."""
-    if job.stop_at is None:
-        return (d / rundir.RESULT).exists()
-    return reached(d, job.stop_at)
-
-
-def _prior_curve(d: Path, job: TrainJob) -> list[tuple[int, float]]:
-    """The curve a continued training starts from (its result before this rung)."""
-    if job.checkpoint is None or not Path(job.checkpoint).exists():
-        return []
-    result = rundir.read_result(d, default=None)
-    return [] if result is None else [(int(s), float(v)) for s, v in result.eval_curve]

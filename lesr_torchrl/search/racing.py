@@ -32,6 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from lesr_torchrl import rundir
+from lesr_torchrl.checkpoint import checkpoint_exists, remove_checkpoint
 from lesr_torchrl.records import RaceRecord, RungRecord
 from lesr_torchrl.results import CandidateResult
 from lesr_torchrl.search.schedules import Jobs
@@ -97,11 +98,11 @@ def run_race(
         jobs: Jobs = {}
         for key in alive:
             d, job = entrants[key]
-            ckpt = d / rundir.CHECKPOINT
-            if r > 0 and not reached(d, budget) and not ckpt.exists():
-                _lost_checkpoint(d, budgets[r - 1])
+            ckpt = _checkpoint(d, job)
+            if r > 0 and not reached(d, budget) and not checkpoint_exists(ckpt):
+                _lost_checkpoint(d, ckpt, budgets[r - 1])
                 continue
-            jobs[key] = (d, dataclasses.replace(job, stop_at=budget, checkpoint=str(ckpt)))
+            jobs[key] = (d, dataclasses.replace(job, stop_at=budget, checkpoint=ckpt))
         train(jobs, r)
         results = {key: rundir.read_result(entrants[key][0], default=None) for key in alive}
         scores = {
@@ -121,9 +122,14 @@ def run_race(
         )
         rundir.write_race(folder, record)
         alive = continued
-    for d, _ in entrants.values():
-        (d / rundir.CHECKPOINT).unlink(missing_ok=True)
+    for d, job in entrants.values():
+        remove_checkpoint(_checkpoint(d, job))
     return record
+
+
+def _checkpoint(d: Path, job) -> str:
+    """The entrant's checkpoint: its job's (``--checkpoint-dir``), else in its directory."""
+    return job.checkpoint or str(d / rundir.CHECKPOINT)
 
 
 def reached(d: Path, budget: int) -> bool:
@@ -133,12 +139,12 @@ def reached(d: Path, budget: int) -> bool:
     return res is not None and (res.status != "ok" or res.steps >= budget)
 
 
-def _lost_checkpoint(d: Path, previous: int) -> None:
+def _lost_checkpoint(d: Path, ckpt: str, previous: int) -> None:
     """A continuing candidate without its checkpoint: recorded failed, not restarted."""
     res = rundir.read_result(d, default=None) or CandidateResult(task="", algo="", seed=0)
     res.status = "failed"
     res.error = (
-        f"its checkpoint ({d / rundir.CHECKPOINT}) of the rung ending at step {previous:,} "
+        f"its checkpoint ({ckpt}) of the rung ending at step {previous:,} "
         "is missing, so it cannot continue; it was not restarted from scratch"
     )
     rundir.write_result(d, res)
