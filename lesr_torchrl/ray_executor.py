@@ -6,6 +6,7 @@ first use.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -23,23 +24,36 @@ from lesr_torchrl._executing import (
 
 __all__ = ["RayExecutor"]
 
+_log = logging.getLogger("lesr_torchrl.executors")
+
 
 def _ray_call(fn, kwargs, torch_threads, queue=None, index=0):
     _set_torch_threads(torch_threads)
     _quiet_worker_logs()
     if queue is not None:
-        queue.put_nowait((index, {"event": "running", "pid": os.getpid()}))  # first heartbeat
+        import ray
+
+        node = ray.get_runtime_context().get_node_id()
+        # the first heartbeat, naming where the call runs
+        queue.put_nowait((index, {"event": "running", "pid": os.getpid(), "node": node}))
         last = [0.0]
 
         def progress(info: dict[str, Any]) -> None:
             now = time.monotonic()
             urgent = bool(info.get("final")) or "eval" in info or "checkpoint" in info
-            if urgent or now - last[0] >= _PROGRESS_INTERVAL_S:
+            if last[0] is not None and (urgent or now - last[0] >= _PROGRESS_INTERVAL_S):
                 last[0] = now
-                queue.put_nowait((index, dict(info)))
+                try:
+                    queue.put_nowait((index, dict(info)))
+                except Exception:  # the queue is gone (its driver): train on, unheard
+                    last[0] = None
 
         kwargs = dict(kwargs, progress=progress)
     return fn(**kwargs)
+
+
+class _QueueLost(Exception):
+    pass
 
 
 @dataclass
@@ -123,7 +137,7 @@ class RayExecutor:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
         here = ray.get_runtime_context().get_node_id()
-        strategy = NodeAffinitySchedulingStrategy(here, soft=True)
+        strategy = NodeAffinitySchedulingStrategy(here, soft=False)  # lives as long as we do
         return Queue(actor_options={"num_cpus": 0, "scheduling_strategy": strategy})
 
     def map(
@@ -157,7 +171,10 @@ class RayExecutor:
                 submit(index)
             while calls:
                 ready, _ = ray.wait(list(calls), num_returns=1, timeout=0.5)
-                self._drain(queue, calls, on_progress)
+                try:
+                    self._drain(queue, calls, on_progress)
+                except _QueueLost:
+                    queue = None
                 for ref in ready:
                     index = calls.pop(ref).index
                     outcome = self._get(ray, ref)
@@ -187,6 +204,11 @@ class RayExecutor:
             items = queue.get_nowait_batch(queue.qsize())
         except Empty:
             return
+        except Exception as err:  # the queue actor lost: no heartbeat from here on
+            _log.warning("the Ray progress queue failed (%s); heartbeats are off", err)
+            for call in calls.values():
+                call.heard = None
+            raise _QueueLost() from None
         now = time.monotonic()
         by_index = {call.index: call for call in calls.values()}
         for index, info in items:

@@ -200,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
             f"{len(done)} with a result",
             markup=False,
             highlight=False,
+            soft_wrap=True,
         )
     executor = LocalExecutor(
         plan.workers,
