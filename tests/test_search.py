@@ -220,7 +220,11 @@ def test_smoke_local_executor(smoke_run: Path):
     _check_run_dir(smoke_run, n_samples=2, n_iterations=2, seeds=(0,))
 
 
-def test_worker_killed_mid_candidate(tmp_path: Path):
+@pytest.mark.parametrize("retries", [0, 2])
+def test_worker_killed_mid_candidate(tmp_path: Path, retries: int):
+    """Killed from outside: with retries the candidate is trained again (from its
+    checkpoint, here none: from its start) and ends ok; without, it is recorded failed
+    and the search goes on without it."""
     pids: dict[str, int] = {}
     killed: list[str] = []
 
@@ -231,16 +235,26 @@ def test_worker_killed_mid_candidate(tmp_path: Path):
             killed.append(key)  # a progress report: the worker is mid-training
             os.kill(pids[key], signal.SIGKILL)
 
-    run_dir = run_search(tiny(tmp_path / "run", iterations=1), on_progress=hook)
+    config = tiny(tmp_path / "run", iterations=1, candidate_retries=retries)
+    run_dir = run_search(config, on_progress=hook)
     assert killed == ["iter_0/cand_1"]
     dead = CandidateResult.from_json((run_dir / "iter_0" / "cand_1" / "result.json").read_text())
-    assert dead.status == "failed" and "signal 9" in dead.error
     alive = CandidateResult.from_json((run_dir / "iter_0" / "cand_0" / "result.json").read_text())
     assert alive.status == "ok"
-    best = _json(run_dir / "best" / "summary.json")
-    assert (best["iteration"], best["sample"]) == (0, 0)  # the run went on without it
     final = _json(run_dir / "final" / "summary.json")
     assert final["best"]["statuses"] == ["ok"] and final["baseline"]["statuses"] == ["ok"]
+    again = [e for e in _events(run_dir) if e["event"] == "train_retry"]
+    if retries:
+        assert dead.status == "ok" and dead.steps == config.n_small
+        assert [(e["key"], e["attempt"], e["resumed_from"]) for e in again] == [
+            ("iter_0/cand_1", 1, 0)
+        ]
+        assert "signal 9" in again[0]["error"]
+        return
+    assert not again
+    assert dead.status == "failed" and "signal 9" in dead.error
+    best = _json(run_dir / "best" / "summary.json")
+    assert (best["iteration"], best["sample"]) == (0, 0)  # the run went on without it
     assert "| 1 | failed |" in (run_dir / "report.md").read_text()
 
 

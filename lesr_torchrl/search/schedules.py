@@ -154,11 +154,12 @@ class HalvingSchedule(Schedule):
                 "(raise --n-small, or lower random_steps with --train-set)"
             )
         cfg = self.config
-        if cfg.executor == "ray" and cfg.ray_address not in (None, "local"):
+        remote = cfg.executor == "ray" and cfg.ray_address not in (None, "local")
+        if remote and cfg.checkpoint_dir is None:
             out.append(
                 f"--schedule halving on the Ray cluster {cfg.ray_address}: each candidate's "
                 "checkpoint is a file in the run directory, which every Ray worker must see "
-                "(shared storage)"
+                "(shared storage), or give --checkpoint-dir URI (s3://..., a shared path)"
             )
         return out
 
