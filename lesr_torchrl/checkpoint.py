@@ -28,11 +28,13 @@ from __future__ import annotations
 import hashlib
 import os
 import random
+import threading
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "FORMAT",
+    "Preempted",
     "buffer_state",
     "check_location",
     "checkpoint_exists",
@@ -45,9 +47,39 @@ __all__ = [
     "rng_state",
     "save_checkpoint",
     "set_rng_state",
+    "stop_on_sigterm",
+    "stop_requested",
 ]
 
 FORMAT = 1
+
+
+class Preempted(BaseException):  # noqa: N818 (a signal, like KeyboardInterrupt)
+    """A training stopped at a batch end because its process was asked to stop
+    (SIGTERM: a preemption's notice), with its state written to its checkpoint."""
+
+    def __init__(self, step: int, saved: bool):
+        super().__init__(f"stopped at step {step} on request (SIGTERM)")
+        self.step, self.saved = step, saved
+
+
+_STOP = threading.Event()
+
+
+def stop_requested() -> bool:
+    """The process was asked to stop (:func:`stop_on_sigterm`): a training checks this at
+    every batch end, writes its checkpoint and raises :class:`Preempted`."""
+    return _STOP.is_set()
+
+
+def stop_on_sigterm() -> None:
+    """Make SIGTERM a request to stop at the next batch end with a checkpoint, instead of
+    an immediate exit (a worker process; from the main thread only)."""
+    import signal
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: _STOP.set())
+
 
 # TrainConfig fields a continued training may change: limits and logging, not training.
 PER_PROCESS = frozenset(

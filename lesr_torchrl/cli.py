@@ -109,7 +109,33 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    with _sigterm_as_exit():
+        return int(args.func(args) or 0)
+
+
+class _sigterm_as_exit:  # noqa: N801 (used as a context manager, like a function)
+    """SIGTERM (a preemption's notice) ends the command as an exit does: its executor's
+    workers are asked to stop and write their checkpoints first (see
+    :mod:`lesr_torchrl.executors`), and ``--resume`` goes on from them."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+
+
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":

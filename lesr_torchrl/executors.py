@@ -67,6 +67,9 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
+# Seconds a worker asked to stop (SIGTERM) gets to write its checkpoint and end.
+_STOP_GRACE_S = 10.0
+
 # Seconds a local worker may take to start before its heartbeat clock runs.
 _STARTUP_S = 60.0
 
@@ -139,8 +142,17 @@ def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> N
                 conn.send(("progress", dict(info)))
 
         kwargs = dict(kwargs, progress=progress)
+    from lesr_torchrl.checkpoint import Preempted, stop_on_sigterm
+
+    stop_on_sigterm()  # a SIGTERM: a training saves its checkpoint, then we end by it
     try:
         result = fn(**kwargs)
+    except Preempted:
+        conn.close()
+        import signal
+
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)  # ended by SIGTERM: the driver may retry
     except BaseException:
         conn.send(("raised", traceback.format_exc()))
     else:
@@ -171,7 +183,8 @@ def _signal_name(code: int | None) -> str:
 
 # What the fork server imports once, so that each worker starts with torch and the
 # trainer loaded instead of importing them again (seconds per candidate).
-_PRELOAD = ("__main__", "torch", "lesr_torchrl.train")
+# Its _forkserver module makes the server ignore SIGTERM (the workers' to handle).
+_PRELOAD = ("__main__", "torch", "lesr_torchrl.train", "lesr_torchrl._forkserver")
 
 
 def _default_start_method() -> str:
@@ -298,8 +311,14 @@ class LocalExecutor:
                 exiting = [p for p in exiting if p.is_alive()]
         finally:
             # Reached on normal end, on an exception in the consumer, and on
-            # Ctrl-C: no worker outlives the map.
+            # Ctrl-C or SIGTERM: no worker outlives the map. A training asked to stop
+            # (SIGTERM) writes its checkpoint at its next batch end first.
             for r in running.values():
+                if r.process.is_alive():
+                    r.process.terminate()
+            deadline = time.monotonic() + _STOP_GRACE_S
+            for r in running.values():
+                r.process.join(timeout=max(0.0, deadline - time.monotonic()))
                 if r.process.is_alive():
                     r.process.kill()
                 r.process.join(timeout=5)

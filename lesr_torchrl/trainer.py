@@ -239,7 +239,15 @@ class _Run:
     def _periodic_checkpoint(self) -> None:
         """Every ``checkpoint_every`` env steps (at the first batch end past each
         multiple, so the batches stay those of a run without checkpoints), the state a
-        killed run continues from."""
+        killed run continues from; at once when the process was asked to stop."""
+        from lesr_torchrl.checkpoint import Preempted, stop_requested
+
+        if stop_requested():  # a preemption's notice: save now, then stop
+            if self.checkpoint is not None:
+                self._save()
+                if self.on_checkpoint is not None:
+                    self.on_checkpoint(self.frames)
+            raise Preempted(self.frames, self.checkpoint is not None)
         every = self.cfg.checkpoint_every
         if not every or self.checkpoint is None or self.frames >= self.end:
             return

@@ -262,6 +262,35 @@ def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_
     assert [s for s, _ in result.eval_curve] == [300, 600, 900, 1200]
 
 
+def test_a_worker_sigtermed_saves_at_once_and_goes_on_from_there(tmp_path):
+    """A preemption's notice (SIGTERM) mid-stretch: the worker writes its checkpoint at
+    its next batch end and ends by SIGTERM, and the retry goes on from that step, not
+    from the last periodic checkpoint."""
+    ckpt = tmp_path / "cand" / "checkpoint.pt"
+    config = dict(
+        steps=1200, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
+    )
+    job = TrainJob(SWIMMER, config=config, checkpoint=str(ckpt))
+    seen: list[dict] = []
+    pids: list[int] = []
+
+    def on_progress(index: int, info: dict) -> None:
+        seen.append(info)
+        if info.get("event") == "started":
+            pids.append(info["pid"])
+        if len(pids) == 1 and info.get("steps", 0) >= 450:
+            os.kill(pids[0], signal.SIGTERM)
+            pids.append(-1)  # sent once
+
+    result = dict(run_jobs(LocalExecutor(1), [job], on_progress=on_progress, retries=1))[0]
+    assert result.status == "ok", result.error
+    retry = [i for i in seen if i.get("event") == "retry"]
+    assert len(retry) == 1 and "SIGTERM" in retry[0]["error"]
+    stopped = retry[0]["resumed_from"]
+    assert 450 <= stopped < 600 and stopped % 50 == 0  # the batch end after the notice
+    assert result.segments == [[0, stopped], [stopped, 1200]]
+
+
 # ------------------------------------------------ lesr train, SIGKILL, --resume
 
 
@@ -317,6 +346,32 @@ def test_lesr_train_killed_after_its_second_checkpoint_resumes_from_it(tmp_path)
     again = _lesr("train", "--resume", str(out), "--no-progress")
     _, stderr = again.communicate(timeout=120)
     assert again.returncode == 0 and "seeds (none) to train, 1 with a result" in stderr
+
+
+def test_lesr_train_terminated_writes_its_checkpoint_and_resumes(tmp_path):
+    """A machine shutting down sends SIGTERM to every process: the run ends within
+    seconds, each seed's checkpoint written where it stopped, and --resume goes on."""
+    out = tmp_path / "run"
+    flags = ["--steps", "1500", "--random-steps", "100", "--eval-every", "500"]
+    flags += ["--eval-episodes", "1", "--checkpoint-every", "1000", "--no-progress"]
+    proc = _lesr("train", "--task", SWIMMER, "--out", str(out), *flags, start_new_session=True)
+    logs = out / "seed_0" / "logs"
+    deadline = time.monotonic() + 240
+    while not list(logs.rglob("score.csv")):  # past its first evaluation (step 500)
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no evaluation in 240 s"
+        time.sleep(0.2)
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGTERM)
+    proc.communicate(timeout=60)
+    assert proc.returncode != 0 and time.monotonic() - t0 < 20
+    stopped = _frames(out / "seed_0" / "checkpoint.pt")
+    assert 500 <= stopped < 1000  # saved on the notice, not at a periodic multiple
+    resumed = _lesr("train", "--resume", str(out), "--no-progress")
+    _, stderr = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, stderr
+    result = json.loads((out / "seed_0" / "result.json").read_text())
+    assert result["steps"] == 1500 and result["segments"] == [[0, stopped], [stopped, 1500]]
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,17 @@
+"""Imported by the local executor's fork server alone (its preload list): the server
+ignores SIGTERM. A SIGTERM sent to every process (a machine shutting down, a job
+scheduler's preemption) then reaches the workers it forked, which write their
+checkpoints and end, instead of ending the server first and with it
+(``PR_SET_PDEATHSIG``) its workers before they saved anything. The server still ends
+when its driver does (its pipe from the driver closes).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+__all__: list[str] = []
+
+if threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
