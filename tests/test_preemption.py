@@ -407,6 +407,63 @@ def test_lesr_train_into_a_run_directory_points_to_resume(tmp_path, capsys):
     assert "not a record" in capsys.readouterr().err
 
 
+_DRIVER = """
+from lesr_torchrl.search import SearchConfig, run_search
+run_search(SearchConfig.from_dict({config!r}))
+"""
+
+
+def test_a_search_killed_mid_candidate_resumes_each_from_its_checkpoint(tmp_path):
+    from lesr_torchrl.search import resume
+
+    run = tmp_path / "run"
+    config = SearchConfig(
+        task=SWIMMER,
+        llm="offline",
+        samples=2,
+        iterations=1,
+        n_small=1500,
+        n_final=100,
+        seeds=(0,),
+        max_workers=2,
+        out=str(run),
+        train_overrides={
+            "random_steps": 100,
+            "eval_every": 300,
+            "eval_episodes": 1,
+            "checkpoint_every": 300,
+        },
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _DRIVER.format(config=config.to_dict())],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    ckpts = [run / "iter_0" / f"cand_{k}" / "checkpoint.pt" for k in range(2)]
+    deadline = time.monotonic() + 300
+    try:
+        while not all(_frames(c) >= 600 for c in ckpts):
+            assert proc.poll() is None, "the driver ended before its candidates' checkpoints"
+            assert time.monotonic() < deadline, "no second checkpoints in 300 s"
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # driver and workers: nothing saved on the way
+        proc.wait()
+    at_kill = [_frames(c) for c in ckpts]
+    assert not any((run / "iter_0" / f"cand_{k}" / "result.json").exists() for k in range(2))
+
+    resume(run)
+
+    for k, c in enumerate(at_kill):
+        result = json.loads((run / "iter_0" / f"cand_{k}" / "result.json").read_text())
+        assert result["status"] == "ok" and result["steps"] == 1500
+        # the resumed process trained from the checkpoint on, not from zero
+        assert result["segments"] == [[0, c], [c, 1500]]
+    assert not list(run.rglob("checkpoint.pt"))
+    assert json.loads((run / "final" / "summary.json").read_text())
+
+
 # ------------------------------------------------------------------------- Ray
 
 
