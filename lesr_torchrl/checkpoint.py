@@ -48,6 +48,7 @@ __all__ = [
     "save_checkpoint",
     "set_rng_state",
     "stop_on_sigterm",
+    "stoppable",
     "stop_requested",
 ]
 
@@ -63,7 +64,8 @@ class Preempted(BaseException):  # noqa: N818 (a signal, like KeyboardInterrupt)
         self.step, self.saved = step, saved
 
 
-_STOP = threading.Event()
+_STOP = threading.Event()  # asked to stop
+_STOPPABLE = threading.Event()  # a training with a checkpoint file is running
 
 
 def stop_requested() -> bool:
@@ -72,13 +74,27 @@ def stop_requested() -> bool:
     return _STOP.is_set()
 
 
+def stoppable(running: bool) -> None:
+    """A training with a checkpoint file starts (``True``) or ends (``False``) here: while
+    one runs, SIGTERM waits for its next batch end."""
+    (_STOPPABLE.set if running else _STOPPABLE.clear)()
+
+
 def stop_on_sigterm() -> None:
-    """Make SIGTERM a request to stop at the next batch end with a checkpoint, instead of
-    an immediate exit (a worker process; from the main thread only)."""
+    """Make SIGTERM a request to stop at the next batch end with a checkpoint while a
+    training with a checkpoint file runs (:func:`stoppable`); otherwise, or at a second
+    SIGTERM, the process ends by it at once (a worker process; main thread only)."""
     import signal
 
+    def on_sigterm(signum, frame) -> None:
+        if _STOPPABLE.is_set() and not _STOP.is_set():
+            _STOP.set()
+            return
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, lambda *_: _STOP.set())
+        signal.signal(signal.SIGTERM, on_sigterm)
 
 
 # TrainConfig fields a continued training may change: limits and logging, not training.
@@ -167,7 +183,7 @@ def checkpoint_uri(directory: str | os.PathLike[str], *parts: str) -> str:
         '/tmp/ckpt/run/c.pt'
     """
     text = os.fspath(directory)
-    if _remote(text) is not None:
+    if "://" in text:  # a URI: joined as text (no filesystem needed for that)
         return "/".join([text.rstrip("/"), *parts])
     return str(Path(text).joinpath(*parts))
 

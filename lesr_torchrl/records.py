@@ -221,11 +221,12 @@ class RaceRecord:
 @dataclass
 class TrainPlan:
     """The ``train.json`` of ``lesr train``, written before any training: what
-    ``lesr train --resume DIR`` needs to continue the run (the task, the label of the
-    pair, and per seed the :class:`~lesr_torchrl.jobs.TrainJob` fields less its
-    paths, which are the directory's own)."""
+    ``lesr train --resume DIR`` needs to continue the run (the task and its
+    definition, the label of the pair, per seed its ``TrainConfig`` fields under
+    ``"config"``, and the per-process settings; the paths are the directory's own)."""
 
     task: str
+    task_def: dict[str, Any] = field(default_factory=dict)
     code: str | None = None
     jobs: list[dict[str, Any]] = field(default_factory=list)
     workers: int = 1

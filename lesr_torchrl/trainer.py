@@ -150,11 +150,17 @@ class _Run:
 
     # -- the loop ----------------------------------------------------------------
     def execute(self) -> None:
+        from lesr_torchrl.checkpoint import stoppable
+
         self._build()
-        if self.parts.on_policy:
-            self._on_policy()
-        else:
-            self._off_policy()
+        stoppable(self.checkpoint is not None)  # a SIGTERM then waits for a batch end
+        try:
+            if self.parts.on_policy:
+                self._on_policy()
+            else:
+                self._off_policy()
+        finally:
+            stoppable(False)
         if self.frames and (
             not self.result.eval_curve or self.result.eval_curve[-1][0] != self.frames
         ):

@@ -338,7 +338,7 @@ def test_search_on_defaults_records_each_bad_pair_and_trains_the_sound_one(tmp_p
 class _DiesAfterTwoEvals:
     """An executor whose worker reports two evaluations and then dies (SIGSEGV)."""
 
-    def map(self, fn, kwargs, *, on_progress=None, timeouts=None):
+    def map(self, fn, kwargs, *, on_progress=None, timeouts=None, retries=0):
         for index, _ in enumerate(kwargs):
             on_progress(index, {"eval": [600, 3.0]})
             on_progress(index, {"eval": [900, 5.0]})

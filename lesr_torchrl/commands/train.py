@@ -173,14 +173,20 @@ def run(args: argparse.Namespace) -> int:
     if planned is None:
         return 2
     out, task, plan, code = planned
-    configs = [TrainConfig(**job["config"]) for job in plan.jobs]
+    try:
+        configs = [TrainConfig(**job["config"]) for job in plan.jobs]
+        previous = [
+            rundir.read_result(out / f"seed_{cfg.seed}", default=None) if args.resume else None
+            for cfg in configs
+        ]
+    except (ValueError, TypeError, KeyError) as err:  # a train.json or result.json edited
+        return _fail(console, f"--resume {out}: {_one_line(err)}")
     done: dict[int, CandidateResult] = {}
     jobs, todo = [], []
     for index, cfg in enumerate(configs):
         d = out / f"seed_{cfg.seed}"
-        previous = rundir.read_result(d, default=None) if args.resume else None
-        if previous is not None:
-            done[index] = previous
+        if previous[index] is not None:
+            done[index] = previous[index]
             continue
         fields = dict(plan.jobs[index]["config"], log_dir=str(d))
         jobs.append(
@@ -354,6 +360,7 @@ def _plan(console, args: argparse.Namespace):
         rundir.write_text(out / rundir.CODE, code.code)
     plan = TrainPlan(
         task=task.id,
+        task_def=task.to_dict(),
         code=args.code,
         jobs=[{"config": dataclasses.asdict(cfg)} for cfg in configs],
         workers=args.workers or 1,
@@ -361,7 +368,6 @@ def _plan(console, args: argparse.Namespace):
         memory_mb=memory,
         retries=_RETRIES if args.candidate_retries is None else args.candidate_retries,
     )
-    plan.jobs[0]["task_def"] = task.to_dict()
     rundir.write_train_plan(out, plan)
     return out, task, plan, code
 
@@ -386,7 +392,7 @@ def _resume(args: argparse.Namespace):
         return f"--resume {out}: no {rundir.TRAIN_PLAN} there (not a `lesr train` directory)"
     try:
         plan = rundir.read_train_plan(out)
-        task = Task.from_dict(plan.jobs[0]["task_def"])
+        task = Task.from_dict(plan.task_def)
         register_task(task, overwrite=True)
         code = None
         if plan.code is not None:
