@@ -100,8 +100,8 @@ def run_candidate(
         progress: called with a dict (``steps``, ``total``, ``sps``, ``score``)
             while training, with ``{"eval": [step, score]}`` after each evaluation
             (what the driver keeps as the curve should the worker die) and with
-            ``{"checkpoint": step}`` after each periodic checkpoint (where a retry
-            goes on from).
+            ``{"checkpoint": step}`` for the checkpoint on disk (the one a continued
+            training started from, then each one written: where a retry goes on from).
 
     Examples:
         >>> run_candidate(TrainJob("no-such-task")).status
@@ -194,9 +194,9 @@ def run_jobs(
         [(0, 'failed')]
     """
     curves = [list(c) for c in prior_curves] if prior_curves else [[] for _ in jobs]
-    # Where each job goes on from if trained again: its last checkpoint's step, else
-    # where it started (the end of its prior curve: a rung continued; 0: the start).
-    saved = [c[-1][0] if c and job.checkpoint else 0 for c, job in zip(curves, jobs, strict=True)]
+    # Where each job goes on from if trained again: the step of its checkpoint on disk
+    # (its worker reports it), else its start.
+    saved = [0] * len(jobs)
     retried = [0] * len(jobs)
 
     def progress(index: int, info: dict) -> None:

@@ -109,8 +109,8 @@ def train(
             sets every schedule: the random phase, PPO's learning-rate decay), with
             an evaluation there; ``None``: ``config.steps``. With ``checkpoint``
             this trains one stretch of a longer training (a rung of a race).
-        on_checkpoint: called with the env step of each periodic checkpoint once it
-            is written.
+        on_checkpoint: called with the env step of the checkpoint on disk: the one
+            a continued training started from, then each one written.
 
     Raises:
         ValueError: ``stop_at`` is not in ``1..config.steps``, or ``checkpoint``

@@ -198,6 +198,8 @@ class _Run:
             caller.clamped[:] = saved["clamped"].numpy()
             caller.states, caller.bad_states = int(saved["states"]), int(saved["bad_states"])
         set_rng_state(state["rng"])
+        if self.on_checkpoint is not None:  # the file on disk is at this step
+            self.on_checkpoint(self.start_frames)
 
     def _segments(self) -> list[list[int]]:
         """The stretches trained so far, this process's included when it trained any."""

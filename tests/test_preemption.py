@@ -67,7 +67,11 @@ def _storage(rb):
 def test_a_buffer_checkpoint_holds_its_filled_rows_only(tmp_path):
     rb = _buffer(100_000)
     rb.extend(_rows(1000))
-    path = save_checkpoint(tmp_path / "b.pt", {"buffer": buffer_state(rb)})
+    state = buffer_state(rb)
+    # The rows are the buffer's own memory, not a copy of it.
+    rows = state["_storage"]["_storage"]["obs"]
+    assert rows.shape[0] == 1000 and rows.data_ptr() == _storage(rb)["obs"].data_ptr()
+    path = save_checkpoint(tmp_path / "b.pt", {"buffer": state})
     # 1000 of 100,000 rows: the file is the rows' size, not the allocation's.
     row_bytes = 11 * 4 + 4 + 1
     assert os.path.getsize(path) < 1000 * row_bytes * 2
