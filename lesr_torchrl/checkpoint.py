@@ -82,12 +82,13 @@ def stoppable(running: bool) -> None:
 
 def stop_on_sigterm() -> None:
     """Make SIGTERM a request to stop at the next batch end with a checkpoint while a
-    training with a checkpoint file runs (:func:`stoppable`); otherwise, or at a second
-    SIGTERM, the process ends by it at once (a worker process; main thread only)."""
+    training with a checkpoint file runs (:func:`stoppable`); otherwise the process ends
+    by it at once (a worker process; main thread only)."""
     import signal
 
     def on_sigterm(signum, frame) -> None:
-        if _STOPPABLE.is_set() and not _STOP.is_set():
+        # a second SIGTERM (the driver's, after a shutdown's) waits as the first does
+        if _STOPPABLE.is_set():
             _STOP.set()
             return
         signal.signal(signal.SIGTERM, signal.SIG_DFL)

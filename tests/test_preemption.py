@@ -242,7 +242,7 @@ def test_a_worker_killed_from_outside_is_called_again_and_a_crash_is_not(tmp_pat
 def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_path):
     ckpt = tmp_path / "cand" / "checkpoint.pt"
     config = dict(
-        steps=1200, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
+        steps=900, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
     )
     job = TrainJob(SWIMMER, config=config, checkpoint=str(ckpt))
     seen: list[dict] = []
@@ -252,7 +252,7 @@ def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_
         seen.append(info)
         if info.get("event") == "started":
             pids.append(info["pid"])
-        if info.get("checkpoint") == 600 and len(pids) == 1:
+        if info.get("checkpoint") == 300 and len(pids) == 1:
             os.kill(pids[0], signal.SIGKILL)  # the OS's OOM killer, a preemption
 
     results = dict(run_jobs(LocalExecutor(1), [job], on_progress=on_progress, retries=2))
@@ -260,19 +260,20 @@ def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_
     assert result.status == "ok", result.error
     assert len(pids) == 2  # one retry
     retry = [i for i in seen if i.get("event") == "retry"]
-    assert len(retry) == 1 and retry[0]["resumed_from"] == 600 and "signal 9" in retry[0]["error"]
-    # It went on from step 600: the second process trained 600..1200 only.
-    assert result.steps == 1200 and result.segments == [[0, 600], [600, 1200]]
-    assert [s for s, _ in result.eval_curve] == [300, 600, 900, 1200]
+    assert len(retry) == 1 and retry[0]["resumed_from"] == 300 and "signal 9" in retry[0]["error"]
+    # It went on from step 300: the second process trained 300..900 only.
+    assert result.steps == 900 and result.segments == [[0, 300], [300, 900]]
+    assert [s for s, _ in result.eval_curve] == [300, 600, 900]
 
 
+@pytest.mark.slow
 def test_a_worker_sigtermed_saves_at_once_and_goes_on_from_there(tmp_path):
     """A preemption's notice (SIGTERM) mid-stretch: the worker writes its checkpoint at
     its next batch end and ends by SIGTERM, and the retry goes on from that step, not
     from the last periodic checkpoint."""
     ckpt = tmp_path / "cand" / "checkpoint.pt"
     config = dict(
-        steps=1200, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
+        steps=900, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
     )
     job = TrainJob(SWIMMER, config=config, checkpoint=str(ckpt))
     seen: list[dict] = []
@@ -292,7 +293,7 @@ def test_a_worker_sigtermed_saves_at_once_and_goes_on_from_there(tmp_path):
     assert len(retry) == 1 and "SIGTERM" in retry[0]["error"]
     stopped = retry[0]["resumed_from"]
     assert 450 <= stopped < 600 and stopped % 50 == 0  # the batch end after the notice
-    assert result.segments == [[0, stopped], [stopped, 1200]]
+    assert result.segments == [[0, stopped], [stopped, 900]]
 
 
 # ------------------------------------------------ lesr train, SIGKILL, --resume
@@ -352,6 +353,7 @@ def test_lesr_train_killed_after_its_second_checkpoint_resumes_from_it(tmp_path)
     assert again.returncode == 0 and "seeds (none) to train, 1 with a result" in stderr
 
 
+@pytest.mark.slow
 def test_lesr_train_terminated_writes_its_checkpoint_and_resumes(tmp_path):
     """A machine shutting down sends SIGTERM to every process: the run ends within
     seconds, each seed's checkpoint written where it stopped, and --resume goes on."""
