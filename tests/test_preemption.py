@@ -239,12 +239,13 @@ def test_a_worker_killed_from_outside_is_called_again_and_a_crash_is_not(tmp_pat
     assert sorted(retries) == [(0, 1), (2, 1), (2, 2)]
 
 
-def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_path):
-    ckpt = tmp_path / "cand" / "checkpoint.pt"
+def _killed_once(tmp_path, sig: int, when) -> tuple:
+    """A 900-step training (a checkpoint every 300) on a local worker sent ``sig`` once
+    ``when(info)`` holds for a progress report; its result and its retry events."""
     config = dict(
         steps=900, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
     )
-    job = TrainJob(SWIMMER, config=config, checkpoint=str(ckpt))
+    job = TrainJob(SWIMMER, config=config, checkpoint=str(tmp_path / "cand" / "checkpoint.pt"))
     seen: list[dict] = []
     pids: list[int] = []
 
@@ -252,14 +253,18 @@ def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_
         seen.append(info)
         if info.get("event") == "started":
             pids.append(info["pid"])
-        if info.get("checkpoint") == 300 and len(pids) == 1:
-            os.kill(pids[0], signal.SIGKILL)  # the OS's OOM killer, a preemption
+        if len(pids) == 1 and when(info):
+            os.kill(pids[0], sig)
+            pids.append(-1)  # sent once
 
-    results = dict(run_jobs(LocalExecutor(1), [job], on_progress=on_progress, retries=2))
-    result = results[0]
+    result = dict(run_jobs(LocalExecutor(1), [job], on_progress=on_progress, retries=2))[0]
     assert result.status == "ok", result.error
-    assert len(pids) == 2  # one retry
-    retry = [i for i in seen if i.get("event") == "retry"]
+    return result, [i for i in seen if i.get("event") == "retry"]
+
+
+def test_a_local_worker_sigkilled_mid_candidate_goes_on_from_its_checkpoint(tmp_path):
+    # the OS's OOM killer, a preemption: SIGKILL right after the first checkpoint
+    result, retry = _killed_once(tmp_path, signal.SIGKILL, lambda i: i.get("checkpoint") == 300)
     assert len(retry) == 1 and retry[0]["resumed_from"] == 300 and "signal 9" in retry[0]["error"]
     # It went on from step 300: the second process trained 300..900 only.
     assert result.steps == 900 and result.segments == [[0, 300], [300, 900]]
@@ -271,25 +276,7 @@ def test_a_worker_sigtermed_saves_at_once_and_goes_on_from_there(tmp_path):
     """A preemption's notice (SIGTERM) mid-stretch: the worker writes its checkpoint at
     its next batch end and ends by SIGTERM, and the retry goes on from that step, not
     from the last periodic checkpoint."""
-    ckpt = tmp_path / "cand" / "checkpoint.pt"
-    config = dict(
-        steps=900, random_steps=100, eval_every=300, eval_episodes=1, checkpoint_every=300
-    )
-    job = TrainJob(SWIMMER, config=config, checkpoint=str(ckpt))
-    seen: list[dict] = []
-    pids: list[int] = []
-
-    def on_progress(index: int, info: dict) -> None:
-        seen.append(info)
-        if info.get("event") == "started":
-            pids.append(info["pid"])
-        if len(pids) == 1 and info.get("steps", 0) >= 450:
-            os.kill(pids[0], signal.SIGTERM)
-            pids.append(-1)  # sent once
-
-    result = dict(run_jobs(LocalExecutor(1), [job], on_progress=on_progress, retries=1))[0]
-    assert result.status == "ok", result.error
-    retry = [i for i in seen if i.get("event") == "retry"]
+    result, retry = _killed_once(tmp_path, signal.SIGTERM, lambda i: i.get("steps", 0) >= 450)
     assert len(retry) == 1 and "SIGTERM" in retry[0]["error"]
     stopped = retry[0]["resumed_from"]
     assert 450 <= stopped < 600 and stopped % 50 == 0  # the batch end after the notice
