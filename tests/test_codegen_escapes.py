@@ -709,23 +709,27 @@ def test_bare_except_never_swallows_interrupts():
     assert catch(value_error) == "swallowed"
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_numpy_error_state_does_not_leak_into_the_host():
+    # A generator holding np.errstate open (suspended, in a cycle) was the route that
+    # left numpy settings behind; generators are refused by the static check and by
+    # the compiler on its own (exec_module is called directly too).
     code = (
         "import numpy as np\n\ndef _hold(box):\n    with np.errstate(all='raise'):\n"
         "        yield 1\n\ndef revise_state(s):\n    box = []\n    g = _hold(box)\n"
         "    box.append(g)\n    next(g)\n    return s\n\n"
         "def intrinsic_reward(updated_s):\n    return 0.0\n"
     )
+    with pytest.raises(CodeRejected, match="yield"):
+        load_pair(code)
+    with pytest.raises(CodeRejected, match="yield"):
+        exec_module(code)
     before = np.geterr()
-    revise_state, _ = load_pair(code)
+    held = (
+        "import numpy as np\n\ndef revise_state(s):\n    with np.errstate(all='raise'):\n"
+        "        return s * 1.0\n\ndef intrinsic_reward(updated_s):\n    return 0.0\n"
+    )
+    revise_state, _ = load_pair(held)
     revise_state(np.zeros(3))
-    assert np.geterr() == before
-    with np.errstate(all="ignore"):
-        assert np.isnan(np.zeros(1) / 0.0).all()
-    # When the generator is collected, numpy's exit hook finds itself in another
-    # context and complains (ignored); the host's setting stays as it was.
-    gc.collect()
     assert np.geterr() == before
 
 

@@ -129,7 +129,7 @@ def _load(code: str, lines: list[str]) -> dict[str, Any]:
     try:
         return exec_module(code)
     except CodeRejected as err:
-        raise Reject(err.reason, "static") from None
+        raise Reject(err.reason, err.stage) from None
     except MemoryError:
         raise Reject("loading the module ran out of memory", "memory") from None
     except Exception as err:

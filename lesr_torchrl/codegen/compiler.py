@@ -10,7 +10,7 @@ definitions, constants and docstrings; module-level values that call or name a
 function the module defines, contain a lambda call, comprehension or walrus, call a
 builtin other than the converters in ``_LOAD_TIME_BUILTINS``, or build huge integers
 or sequences (``10 ** 10 ** 10``, ``[0] * 10 ** 9``), so loading runs no generated
-code and no loop; ``global``; ``return``/``break``/``continue`` in ``finally``;
+code and no loop; ``global``; ``return``/``break``/``continue`` in ``finally``; ``yield``;
 classes, ``async``, ``match``, ``except*``, dunder names. A bare ``except:`` is
 compiled as ``except Exception:``, so generated code never swallows
 KeyboardInterrupt, SystemExit or a timer.
@@ -288,6 +288,11 @@ class _Policy(RestrictingNodeTransformer):
             f"`global {', '.join(node.names)}` is not allowed: functions may not keep "
             "state between calls",
         )
+
+    def visit_Yield(self, node: ast.Yield) -> Any:  # noqa: N802 - ast visitor name
+        self.error(node, "`yield` is not allowed: a generator left unfinished runs code later")
+
+    visit_YieldFrom = visit_Yield  # noqa: N815
 
     def visit_ExceptHandler(self, node: ast.ExceptHandler) -> Any:  # noqa: N802
         if node.type is None:

@@ -111,11 +111,23 @@ def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> dict[str, str]:
                 root = _alias_root(value)
                 if root is None or (root not in shared and root not in aliases):
                     continue
-                for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
+                for name in _bound_names(target):
                     if name not in aliases and name != root:
                         aliases[name] = aliases.get(root, root)
                         changed = True
     return aliases
+
+
+def _bound_names(target: ast.AST) -> list[str]:
+    """The names an assignment target binds: ``a``, ``a, b``, ``*rest``; not the
+    container of an item or attribute write (``out[0] = _T[1]`` binds nothing)."""
+    if isinstance(target, ast.Name):
+        return [target.id]
+    if isinstance(target, ast.Starred):
+        return _bound_names(target.value)
+    if isinstance(target, (ast.Tuple, ast.List)):
+        return [name for elt in target.elts for name in _bound_names(elt)]
+    return []
 
 
 def _positional_outs(call: ast.Call, is_numpy: Callable[[ast.AST], bool]) -> list[ast.AST]:

@@ -65,6 +65,14 @@ from RestrictedPython.PrintCollector import PrintCollector
 
 from lesr_torchrl.codegen.compiler import compile_module
 from lesr_torchrl.codegen.convert import as_reward, as_vector
+from lesr_torchrl.codegen.frozen import (
+    READ_ONLY_TYPES,
+    READ_ONLY_WHY,
+    FrozenDict,
+    FrozenList,
+    FrozenSet,
+    admit_module,
+)
 from lesr_torchrl.codegen.policy import BUILTIN_FUNCTIONS, EXCEPTIONS
 from lesr_torchrl.codegen.proxies import (
     MATH_PROXY,
@@ -128,64 +136,6 @@ ATTRIBUTE_ALLOWED: dict[str, frozenset[str]] = {
 }
 
 
-_READ_ONLY_WHY = (
-    "module-level lists, dicts, sets and arrays are read-only: the functions must keep "
-    "no state between calls (a module-level list grown on every call also leaks "
-    "memory); build a new local value instead, e.g. `h = list(_H)` or `w = _W.copy()`"
-)
-
-
-def _read_only(*args: Any, **kwargs: Any) -> Any:
-    raise TypeError(_READ_ONLY_WHY)
-
-
-def _frozen_type(base: type, mutators: str) -> type:
-    # Subclasses keep isinstance, iteration, indexing, ``+`` and ``copy()`` (which
-    # give plain, writable values); only the methods that modify in place refuse.
-    # Generated code cannot reach ``list.append(x, ...)`` (no attributes of types).
-    attrs: dict[str, Any] = {name: _read_only for name in mutators.split()}
-    attrs["__slots__"] = ()
-    return type(f"read_only_{base.__name__}", (base,), attrs)
-
-
-_FrozenList = _frozen_type(
-    list,
-    "append extend insert pop remove clear sort reverse __setitem__ __delitem__ __iadd__ __imul__",
-)
-_FrozenDict = _frozen_type(
-    dict, "__setitem__ __delitem__ update pop popitem setdefault clear __ior__"
-)
-_FrozenSet = _frozen_type(
-    set,
-    "add discard remove pop clear update intersection_update difference_update "
-    "symmetric_difference_update __ior__ __iand__ __isub__ __ixor__",
-)
-
-
-def _freeze(value: Any) -> Any:
-    """A read-only version of a module-level value (containers deeply).
-
-    Every route by which a function could change module state (an alias, an ``out``
-    argument, a method call, an augmented assignment) then fails at the write itself,
-    so no rule has to foresee the spelling.
-    """
-    kind = type(value)
-    if kind is list:
-        return _FrozenList(_freeze(v) for v in value)
-    if kind is tuple:
-        return tuple(_freeze(v) for v in value)
-    if kind is dict:
-        return _FrozenDict((k, _freeze(v)) for k, v in value.items())
-    if kind is set:
-        return _FrozenSet(value)  # elements of a set are hashable, hence immutable
-    if kind is np.ndarray:
-        if value.dtype == object:
-            for index, item in np.ndenumerate(value):
-                value[index] = _freeze(item)
-        value.flags.writeable = False
-    return value
-
-
 _EXACT_ATTRS: dict[type, frozenset[str]] = {
     int: _NUMBER_ATTRS,
     float: _NUMBER_ATTRS,
@@ -200,9 +150,9 @@ _EXACT_ATTRS: dict[type, frozenset[str]] = {
     np.finfo: _FINFO_ATTRS,
     np.iinfo: _FINFO_ATTRS,
     np.ufunc: _UFUNC_ATTRS,
-    _FrozenList: _LIST_ATTRS,
-    _FrozenDict: _DICT_ATTRS,
-    _FrozenSet: _SET_ATTRS,
+    FrozenList: _LIST_ATTRS,
+    FrozenDict: _DICT_ATTRS,
+    FrozenSet: _SET_ATTRS,
 }
 
 
@@ -271,8 +221,8 @@ def _guarded_write(obj: Any) -> Any:
     # Item writes into local containers are ordinary numerics; anything else is not.
     if type(obj) in (list, dict, np.ndarray):
         return _ItemWriter(obj)
-    if type(obj) in (_FrozenList, _FrozenDict):
-        raise TypeError(_READ_ONLY_WHY)
+    if type(obj) in READ_ONLY_TYPES:
+        raise TypeError(READ_ONLY_WHY)
     raise TypeError(f"generated code may not modify a {type(obj).__name__} object")
 
 
@@ -344,15 +294,20 @@ def exec_module(code: str) -> dict[str, Any]:
 
     Runs in the current process with no time or memory limit: the checker calls it in
     its child process; workers call it (via :func:`load_pair`) on code that passed.
-    The module's own values are then made read-only (:func:`_freeze`: lists, dicts
-    and sets become read-only subclasses, arrays lose ``flags.writeable``), so no call
-    can change them, by whatever route.
+    The module may then hold only functions and constants of a closed list of kinds
+    (:func:`~lesr_torchrl.codegen.frozen.admit_module`: lists, dicts and sets become
+    read-only copies, arrays read-only copies that own their data; anything else is
+    refused), so no call can keep state in it, by whatever route.
 
     Args:
         code: module source.
 
     Returns:
         The module namespace (``revise_state`` and ``intrinsic_reward`` in it).
+
+    Raises:
+        CodeRejected: ``stage="static"`` (the compiler) or ``"load"`` (a module-level
+            value outside the closed list of kinds).
 
     Examples:
         >>> ns = exec_module("import numpy as np\\nK = np.pi\\n")
@@ -361,12 +316,11 @@ def exec_module(code: str) -> dict[str, Any]:
     """
     compiled = compile_module(code)
     namespace = _namespace()
-    base = set(namespace)
-    # A copied context: numpy settings the code changes (``np.errstate`` left open in
-    # a suspended generator) stay in it instead of leaking into this process.
+    loader = dict(namespace)
+    # A copied context: numpy settings the code changes stay in it instead of
+    # leaking into this process.
     contextvars.copy_context().run(exec, compiled, namespace)
-    for name in set(namespace) - base:
-        namespace[name] = _freeze(namespace[name])
+    admit_module(namespace, loader)
     return namespace
 
 

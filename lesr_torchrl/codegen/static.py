@@ -32,7 +32,7 @@ the reason goes back to the LLM verbatim. What is refused:
 * calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
   ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
   directive;
-* classes, ``async``, ``match``, decorators, module-level statements other than imports,
+* classes, generator functions (``yield``), ``async``, ``match``, decorators, module-level statements other than imports,
   constants, functions and docstrings;
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
   called with exactly one argument.
@@ -116,6 +116,10 @@ _INSPECT_ATTRS = frozenset(
     """.split()
 )
 _FORMAT_ATTRS = frozenset(["format", "format_map"])
+_GENERATOR_WHY = (
+    "generator functions (`yield`) are not allowed: a generator left unfinished runs its "
+    "cleanup later, outside the call and its time limit; build and return a list or array"
+)
 
 
 def _quote(lines: list[str], lineno: int | None) -> str:
@@ -340,6 +344,8 @@ class _Checker:
             )
         elif isinstance(node, ast.ClassDef):
             raise self.reject(node, "class definitions are not allowed; write plain functions")
+        elif isinstance(node, (ast.Yield, ast.YieldFrom)):
+            raise self.reject(node, _GENERATOR_WHY)
         elif isinstance(node, ast.Match):
             raise self.reject(node, "`match` statements are not allowed; use if/elif")
         elif isinstance(node, (ast.AsyncFunctionDef, ast.Await, ast.AsyncFor, ast.AsyncWith)):
