@@ -11,7 +11,6 @@ lets those through and the loader refuses them.
 from __future__ import annotations
 
 import builtins
-import gc
 import math
 
 import numpy as np
