@@ -120,11 +120,12 @@ def module_state(ns: dict[str, Any], base: set[str]) -> dict[str, Any]:
         return {k: ("object", id(v)) for k, v in ns.items() if k not in base}
 
 
-def digest(outs: Any, rewards: Any) -> str:
+def digest(outcomes: list[tuple[str, bytes]]) -> str:
+    """One hash of every state's results (:func:`~lesr_torchrl.codegen._order.pair_outputs`
+    form), compared between the two workers."""
     h = hashlib.sha256()
-    for out in outs:
-        h.update(np.ascontiguousarray(out, dtype=np.float64).tobytes())
-    h.update(np.asarray(rewards, dtype=np.float64).tobytes())
+    for kind, bits in outcomes:
+        h.update(kind.encode() + len(bits).to_bytes(8, "little") + bits)
     return h.hexdigest()
 
 

@@ -1,11 +1,15 @@
 """Validation of generated code on real states, in the checker's child process.
 
 :func:`validate` loads the code restricted and runs the pair on the task's real
-states (in order and timed, then again in reverse order for purity), on edge states
-(zeros, large values: odd results are warnings, a hang or a slow call a rejection),
-and finally, under a timer, on the whole batch (the batched flag). Every message says
-what was returned, on which state, and what to return instead. Imported by the child
-only (numpy, no torch).
+states in the form training hands them over (float32 values in float64;
+``intrinsic_reward`` on the joint state with float32 features,
+:mod:`~lesr_torchrl.codegen._order`): in order and timed, then again in reverse order
+for purity, then after a few hundred other calls and in a shuffled order (the same
+bits, whatever came before); on edge states (zeros, large values: odd results are
+warnings, a hang or a slow call a rejection), and finally, under a timer, on the whole
+batch (the batched flag). Outputs are judged as training casts them (features finite
+in float32). Every message says what was returned, on which state, and what to return
+instead. Imported by the child only (numpy, no torch).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from lesr_torchrl.codegen._calls import (
     timed,
     timer,
 )
+from lesr_torchrl.codegen._order import as_training_states, joint_state, order_pass
 from lesr_torchrl.codegen._probes import (
     ReversedSets,
     digest,
@@ -40,6 +45,7 @@ from lesr_torchrl.codegen.types import CodeRejected
 __all__ = ["validate"]
 
 _MAX_FEATURE_DIM = 4096  # a representation longer than this is a bug, not a feature set
+_F32_MAX = float(np.finfo(np.float32).max)  # training casts features to float32
 
 
 def _first_bad(mask: Any) -> int:
@@ -59,7 +65,7 @@ def validate(request: dict[str, Any], emit: Any) -> None:
     set_line_map(tuple(int(x) for x in request.get("line_map") or ()))
     code = request["code"]
     lines = code.splitlines()
-    states = np.asarray(request["states"], dtype=np.float64)
+    states = as_training_states(request["states"])
     n, d = states.shape
     bound = float(request["reward_bound"])
     rtol, atol = float(request["prefix_rtol"]), float(request["prefix_atol"])
@@ -77,12 +83,17 @@ def validate(request: dict[str, Any], emit: Any) -> None:
     labels = [f"state {i} of {n} (s = {fmt_state(states[i])})" for i in range(n)]
     check_time("revise_state", f_us, max_us, lambda i: timed(f, states[i].copy()), labels)
 
-    rewards, g_us = _reward_pass(g, outs, states, lines, bound, max_us)
-    check_time("intrinsic_reward", g_us, max_us, lambda i: timed(g, outs[i].copy()), labels)
-    uninitialised(g, "intrinsic_reward", [(f"state {i} of {n}", outs[i]) for i in probes], lines)
+    # intrinsic_reward's argument as training builds it: s, then the float32 features.
+    joints = [joint_state(states[i], outs[i], d) for i in range(n)]
+    rewards, g_us = _reward_pass(g, joints, states, lines, bound, max_us)
+    check_time("intrinsic_reward", g_us, max_us, lambda i: timed(g, joints[i].copy()), labels)
+    uninitialised(g, "intrinsic_reward", [(f"state {i} of {n}", joints[i]) for i in probes], lines)
 
-    _repeat_pass(ns, f, g, states, outs, rewards, lines)
+    _repeat_pass(ns, f, g, states, outs, joints, rewards, lines)
     assert length is not None
+    first = [("ok", outs[i].tobytes() + np.float64(rewards[i]).tobytes()) for i in range(n)]
+    per_state_us = float(np.median(f_us)) + float(np.median(g_us))
+    order_pass(f, g, states, first, d, per_state_us, max(timeout, 1.0))
 
     # Edge states: odd results are warnings, but a hang or a slow call is a rejection
     # (training meets such states too).
@@ -108,7 +119,7 @@ def validate(request: dict[str, Any], emit: Any) -> None:
             "intrinsic_reward_us": g_med,
             "revise_state_max_us": f_max,
             "intrinsic_reward_max_us": g_max,
-            "digest": digest(outs, rewards),
+            "digest": digest(first),
             "warnings": warnings,
         }
     )
@@ -118,7 +129,7 @@ def validate(request: dict[str, Any], emit: Any) -> None:
     extra_warnings: list[str] = []
     with timer(timeout):
         try:
-            batched = _is_batched(f, g, states, np.stack(outs), np.asarray(rewards))
+            batched = _is_batched(f, g, states, np.stack(outs), np.stack(joints), rewards)
         except PhaseTimeout:
             extra_warnings.append("the batched call (a 2-D array of states) took too long")
     emit({"phase": "extra", "batched": bool(batched), "warnings": extra_warnings})
@@ -194,15 +205,23 @@ def _revise_pass(
                 f"revise_state returned {out.shape[0]} values on {where} but {length} on "
                 "state 0; it must return the same number of features for every state"
             )
-        bad = ~np.isfinite(out)
+        bad = ~(np.abs(out) <= _F32_MAX)  # NaN, inf, and beyond float32's range
         if bad.any():
             k = _first_bad(bad)
             part = "source entry" if k < d else f"feature {k - d} (entry"
             tail = "" if k < d else ")"
+            cast = ""
+            if np.isfinite(out[k]):
+                kind = getattr(raw, "dtype", None)
+                cast = (
+                    f" (finite{f' as {kind}' if kind is not None else ''}, but inf as "
+                    "float32, the dtype training casts features to)"
+                )
             raise Reject(
-                f"revise_state returned {out[k]} in {part} {k}{tail} on {where}: every "
-                "output must be finite on real states (guard divisions and logs, e.g. "
-                "x / (norm + 1e-8), np.log(x + 1e-8), clip arguments of arcsin/arccos)"
+                f"revise_state returned {out[k]:.6g} in {part} {k}{tail}{cast} on {where}: "
+                "every output must be finite on real states, in float32 as training "
+                "uses it (guard divisions and logs, e.g. x / (norm + 1e-8), "
+                "np.log(x + 1e-8), clip arguments of arcsin/arccos)"
             )
         if not np.allclose(out[:d], states[i], rtol=rtol, atol=atol):
             k = _first_bad(~np.isclose(out[:d], states[i], rtol=rtol, atol=atol))
@@ -223,7 +242,8 @@ def _reward_pass(
     bound: float,
     max_us: float,
 ) -> tuple[list[float], list[float]]:
-    """``intrinsic_reward`` on every output of pass 1, timed, each reward judged.
+    """``intrinsic_reward`` on every joint state of pass 1 (as training builds it),
+    timed, each reward judged.
 
     Returns:
         The rewards and the per-call times in microseconds.
@@ -265,6 +285,7 @@ def _repeat_pass(
     g: Any,
     states: np.ndarray,
     outs: list[np.ndarray],
+    joints: list[np.ndarray],
     rewards: list[float],
     lines: list[str],
 ) -> None:
@@ -290,7 +311,7 @@ def _repeat_pass(
                 "across episodes, because the function is called on states of many "
                 "environments and episodes in any order."
             )
-        r2 = as_reward(call(g, outs[i].copy(), "intrinsic_reward", where, lines))
+        r2 = as_reward(call(g, joints[i].copy(), "intrinsic_reward", where, lines))
         if r2 != rewards[i]:
             if reversed_sets.used:
                 raise Reject(set_order_reason("intrinsic_reward", where))
@@ -304,15 +325,16 @@ def _repeat_pass(
     ns["_getiter_"] = iter
 
 
-def _is_batched(f: Any, g: Any, states: Any, outs: Any, rewards: Any) -> bool:
+def _is_batched(f: Any, g: Any, states: Any, outs: Any, joints: Any, rewards: Any) -> bool:
     batch = states.copy()
+    rewards = np.asarray(rewards)
     try:
         fb = as_vector(f(batch))
         if fb.shape != outs.shape or not np.allclose(fb, outs, rtol=1e-6, atol=1e-9):
             return False
         if not np.array_equal(batch, states):
             return False
-        gb = as_vector(g(outs.copy()))
+        gb = as_vector(g(joints.copy()))
         if gb.size != rewards.size or gb.shape[0] != rewards.size:
             return False
         return bool(np.allclose(gb.reshape(-1), rewards, rtol=1e-6, atol=1e-9))
@@ -331,9 +353,9 @@ def _edge_problem(name: str, raw: Any, label: str, length: int, bound: float) ->
     out = as_vector(raw)
     if out.ndim != 1 or out.shape[0] != length:
         return [f"revise_state returns {out.shape} on {label}"]
-    if not np.isfinite(out).all():
-        k = int(np.flatnonzero(~np.isfinite(out))[0])
-        return [f"revise_state gives {out[k]} in entry {k} on {label}"]
+    if not (np.abs(out) <= _F32_MAX).all():
+        k = int(np.flatnonzero(~(np.abs(out) <= _F32_MAX))[0])
+        return [f"revise_state gives {out[k]:.6g} in entry {k} on {label} (not finite in float32)"]
     return []
 
 
@@ -353,11 +375,11 @@ def _edge_states(
         The warnings and the per-call times in microseconds ``(revise_state,
         intrinsic_reward)``.
     """
-    scale = np.abs(states).max(axis=0) + 1.0
-    edges = {
+    scale = np.minimum(10.0 * (np.abs(states).max(axis=0) + 1.0), _F32_MAX)
+    edges = {  # in training's form too: float32 values
         "the all-zeros state": np.zeros(d),
-        "a large state (10x the largest magnitude seen per dimension)": 10.0 * scale,
-        "a large negative state": -10.0 * scale,
+        "a large state (10x the largest magnitude seen per dimension)": as_training_states(scale),
+        "a large negative state": as_training_states(-scale),
     }
     found: list[str] = []
     times: tuple[list[float], list[float]] = ([], [])
@@ -372,11 +394,11 @@ def _edge_states(
                 problems = _edge_problem(name, raw, label, length, bound)
                 found.extend(problems)
                 if not problems:
-                    out = as_vector(raw)
+                    u = joint_state(s, as_vector(raw), d)
                     name = "intrinsic_reward"
                     t0 = time.perf_counter()
-                    raw = g(out.copy())
-                    measured.append((name, g, out, (time.perf_counter() - t0) * 1e6))
+                    raw = g(u.copy())
+                    measured.append((name, g, u, (time.perf_counter() - t0) * 1e6))
                     found.extend(_edge_problem(name, as_reward(raw), label, length, bound))
         except PhaseTimeout:
             raise Reject(

@@ -52,27 +52,28 @@ def outputs(request: dict[str, Any]) -> dict[str, Any]:
     """Compute the pair on the request's states only (the second-hash-seed run).
 
     Args:
-        request: ``code`` and ``states``.
+        request: ``code``, ``states`` and ``source_dim``.
+
+    The pair runs in another order than in the main worker (other states first, then
+    the real ones shuffled), so a result that depends on the calls before it differs.
 
     Returns:
         ``{"phase": "outputs", "digest": ...}`` (the same digest
-        :func:`~lesr_torchrl.codegen._validate.validate` reports for the same results), or ``{"phase": "outputs", "error": ...}``.
+        :func:`~lesr_torchrl.codegen._validate.validate` reports for the same results),
+        or ``{"phase": "outputs", "error": ...}``.
     """
-    import numpy as np
-
+    from lesr_torchrl.codegen._order import as_training_states, pair_outputs
     from lesr_torchrl.codegen._probes import digest
-    from lesr_torchrl.codegen.convert import as_reward, as_vector
     from lesr_torchrl.codegen.sandbox import exec_module
 
     try:
         ns = exec_module(request["code"])
         f, g = ns["revise_state"], ns["intrinsic_reward"]
-        states = np.asarray(request["states"], dtype=np.float64)
-        outs = [as_vector(f(s.copy())) for s in states]
-        rewards = [as_reward(g(u.copy())) for u in outs]
+        states = as_training_states(request["states"])
+        outcomes = pair_outputs(f, g, states, int(request["source_dim"]))
     except BaseException as err:  # any failure here is a difference from the main run
         return {"phase": "outputs", "error": f"{type(err).__name__}: {str(err)[:200]}"}
-    return {"phase": "outputs", "digest": digest(outs, rewards)}
+    return {"phase": "outputs", "digest": digest(outcomes)}
 
 
 def main() -> int:

@@ -5,9 +5,12 @@ real source states (a short random-policy rollout of the task's env, from
 :func:`lesr_torchrl.tasks.sample_source_states`) to a fresh
 ``python -m lesr_torchrl.codegen._worker`` that imports numpy only, limits its own
 address space (``memory_mb`` above its baseline), CPU time and file writes, and is
-killed at ``timeout_s`` wall-clock seconds. What counts as a pass:
+killed at ``timeout_s`` wall-clock seconds. The states are those training hands the
+pair: float32 values (the env's observations as the transforms cast them) in float64
+arrays, and ``intrinsic_reward`` gets the joint state with its features cast to
+float32, as the transforms write it. What counts as a pass:
 
-* ``revise_state(s)`` returns a 1-D array-like of floats, finite, of the same
+* ``revise_state(s)`` returns a 1-D array-like of floats, finite in float32, of the same
   length >= d on every state, whose first d entries equal ``s`` within
   ``rtol=PREFIX_RTOL, atol=PREFIX_ATOL`` (float32 precision: the transforms feed
   float32 observations);
@@ -16,10 +19,12 @@ killed at ``timeout_s`` wall-clock seconds. What counts as a pass:
 * both are pure: called again on the same states in reverse order (sets of
   strings iterated the other way round) they return identical results, called
   twice on the same state after freed memory was filled with two different bytes
-  they return the same bits (no uninitialised memory), neither modifies its
+  they return the same bits (no uninitialised memory), called after a few hundred
+  other states and in a shuffled order they return the same bits, neither modifies its
   argument or a module-level value (those are read-only, and compared before and
   after), and a second worker under another ``PYTHONHASHSEED``, run at the same
-  time, computes the same outputs (training processes do not pin the seed);
+  time and calling the states in another order, computes the same outputs (training
+  processes do not pin the seed);
 * each takes at most ``MAX_CALL_US`` microseconds per call on every state (the
   slowest state decides; a call over the limit is timed again, best of two, so one
   pause of a shared machine does not reject);
@@ -217,6 +222,11 @@ def check_code(
         return Verdict(False, err.stage, err.reason, code=code)
     if states is None:
         states = source_states(task)
+    # The states as training hands them to the pair: float32 observations, in float64.
+    with np.errstate(over="ignore"):
+        states = states.astype(np.float32).astype(np.float64)
+    if not np.isfinite(states).all():
+        raise ValueError("states are beyond float32's range; pass real source states")
     d = task.source_dim
     request = {
         "code": code,
@@ -247,12 +257,13 @@ def check_code(
         return Verdict(
             False,
             "validate",
-            f"in a second process with another hash seed (PYTHONHASHSEED) the same code "
-            f"on the same states {got}: the result depends on the iteration order of a "
-            "set (or of dict/set hashing) of strings, e.g. list({'a', 'b'}), "
-            "next(iter(a_set)), ''.join(a_set) or a loop over a set. That order differs "
-            "between the checker and every training process; use a list or tuple, or "
-            "sorted(the_set).",
+            f"in a second process with another hash seed (PYTHONHASHSEED), calling it "
+            f"on the same states in another order, the same code {got}: the result "
+            "depends on the iteration order of a set (or of dict/set hashing) of "
+            "strings, e.g. list({'a', 'b'}), next(iter(a_set)), ''.join(a_set) or a loop "
+            "over a set, or on the calls before it. Both differ between the checker and "
+            "every training process; use a list or tuple, or sorted(the_set), and "
+            "compute every value from the argument alone.",
             code=code,
         )
     feature_dim = int(main["feature_dim"])
