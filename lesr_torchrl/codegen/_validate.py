@@ -269,8 +269,12 @@ def _reward_pass(
                 "states (guard divisions and logs)"
             )
         if abs(r) > bound:
+            kind = getattr(raw, "dtype", None)
+            shown = "" if kind is None else f" as {kind}"
+            if kind is not None and kind.kind == "u":
+                shown += " (an unsigned integer wraps around below 0)"
             raise Reject(
-                f"intrinsic_reward returned {r:.6g} on {where}; |r| must be at most "
+                f"intrinsic_reward returned {r:.6g}{shown} on {where}; |r| must be at most "
                 f"{bound:g}: scale it down or squash it (e.g. np.tanh)"
             )
         if not np.array_equal(arg, u):

@@ -18,9 +18,10 @@ __all__ = ["as_reward", "as_vector"]
 def as_vector(out: Any) -> np.ndarray:
     """Convert ``revise_state``'s output to a float64 array (1-D for one state).
 
-    Lists and tuples of numbers are accepted; ``None``, strings, complex numbers and
-    ragged nests are not (judged before any cast: float64 would parse ``'1.0'`` and
-    drop imaginary parts).
+    Lists and tuples of numbers are accepted; ``None``, strings, complex numbers,
+    dates and durations, and ragged nests are not (judged before any cast: float64
+    would parse ``'1.0'`` and drop imaginary parts), nor a value finite in its own type
+    that the cast to float64 makes infinite (a ``longdouble``, a huge integer).
 
     Args:
         out: what ``revise_state`` returned.
@@ -54,9 +55,12 @@ def _real_float64(arr: np.ndarray, what: str) -> np.ndarray:
     # ('1.0' -> 1.0) and drop imaginary parts without a word.
     kind = arr.dtype.kind
     if kind == "O":
-        bad = [v for v in arr.reshape(-1).tolist() if not _is_real_number(v)]
+        items = arr.reshape(-1).tolist()
+        bad = [v for v in items if not _is_real_number(v)]
         if not bad:
-            return arr.astype(np.float64)
+            # A Python int is finite, however large (np.isfinite cannot take a huge one).
+            finite = [isinstance(v, int) or bool(np.isfinite(v)) for v in items]
+            return _cast(arr, what, finite)
         kind = "c" if isinstance(bad[0], complex) else "U" if isinstance(bad[0], str) else "O"
         if kind == "O":
             raise ValueError(
@@ -75,12 +79,35 @@ def _real_float64(arr: np.ndarray, what: str) -> np.ndarray:
         )
     if kind not in "biuf":
         raise ValueError(f"returned a {what} of dtype {arr.dtype}, not real numbers; return floats")
-    return arr.astype(np.float64, copy=False)
+    if arr.dtype == np.float64:
+        return arr
+    return _cast(arr, what, np.isfinite(arr).reshape(-1).tolist())
+
+
+def _cast(arr: np.ndarray, what: str, finite: list[bool]) -> np.ndarray:
+    # The value training gets is the cast one: a number finite in its own type
+    # (longdouble, a huge int) but not in float64 is refused here, naming its type.
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = arr.astype(np.float64)
+    except OverflowError:
+        raise ValueError(
+            f"returned a {what} holding an integer too large for float64; return floats"
+        ) from None
+    lost = np.isinf(out).reshape(-1) & np.asarray(finite, dtype=bool)
+    if lost.any():
+        raise ValueError(
+            f"returned a {what} of dtype {arr.dtype} whose value is finite in its own type "
+            "but not in float64 (nor in float32, which training uses); return float64 "
+            "values of moderate size"
+        )
+    return out
 
 
 def _is_real_number(value: Any) -> bool:
+    # ``np.timedelta64`` is a numpy integer, but a duration, not a number.
     return isinstance(value, (int, float, np.integer, np.floating, np.bool_)) and not isinstance(
-        value, complex
+        value, (complex, np.timedelta64)
     )
 
 
