@@ -9,6 +9,7 @@ Imported by the child only (numpy, no torch).
 
 from __future__ import annotations
 
+import gc
 import signal
 import time
 import traceback
@@ -22,6 +23,8 @@ __all__ = [
     "PhaseTimeout",
     "Reject",
     "call",
+    "finish_leftovers",
+    "record_unraisable",
     "check_time",
     "describe",
     "fmt_state",
@@ -109,6 +112,44 @@ def call(fn: Any, arg: Any, name: str, where: str, code_lines: list[str]) -> Any
         ) from None
     except Exception as err:  # generated code may raise anything
         raise Reject(f"{name} raised {describe(err, code_lines)} on {where}{_hint(err)}") from None
+
+
+_UNRAISABLE: list[str] = []  # what finalizers raised in this process (sys.unraisablehook)
+
+
+def record_unraisable(unraisable: Any) -> None:
+    """The child's ``sys.unraisablehook``: an error in a finalizer is kept, not printed."""
+    value = unraisable.exc_value
+    _UNRAISABLE.append(f"{type(value).__name__}: {str(value)[:200]}")
+    if isinstance(value, PhaseTimeout):
+        signal.setitimer(signal.ITIMER_REAL, 0.01)  # the next finalizer that loops, too
+
+
+def finish_leftovers(timeout: float) -> None:
+    """Finalize whatever the calls left behind, under a timer; reject what it raised.
+
+    A generator, cycle or object with a finalizer left by a call runs its cleanup when
+    the garbage collector frees it, in training outside any call; here it runs now.
+    """
+    try:
+        with timer(timeout):
+            gc.collect()
+    except PhaseTimeout:
+        _UNRAISABLE.append("PhaseTimeout")
+    if _UNRAISABLE:
+        what = _UNRAISABLE[0]
+        if what.startswith("PhaseTimeout"):
+            raise Reject(
+                f"code the functions left behind (a finalizer run by the garbage "
+                f"collector) did not finish within {timeout:g} s; the functions must "
+                "only compute and return",
+                "timeout",
+            )
+        raise Reject(
+            f"code the functions left behind raised {what} when the garbage collector "
+            "finalized it, after the call had returned; the functions must only compute "
+            "and return"
+        )
 
 
 def check_time(

@@ -114,10 +114,13 @@ def _fingerprint(value: Any) -> Any:
 
 
 def module_state(ns: dict[str, Any], base: set[str]) -> dict[str, Any]:
+    """Fingerprints of the module's own values (not the loader's names, nor the
+    ``__warningregistry__`` Python's warnings write there when numpy warns)."""
+    names = [k for k in ns if k not in base and k != "__warningregistry__"]
     try:
-        return {k: _fingerprint(v) for k, v in ns.items() if k not in base}
+        return {k: _fingerprint(ns[k]) for k in names}
     except RecursionError:
-        return {k: ("object", id(v)) for k, v in ns.items() if k not in base}
+        return {k: ("object", id(ns[k])) for k in names}
 
 
 def digest(outcomes: list[tuple[str, bytes]]) -> str:

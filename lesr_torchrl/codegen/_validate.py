@@ -25,6 +25,7 @@ from lesr_torchrl.codegen._calls import (
     call,
     check_time,
     describe,
+    finish_leftovers,
     fmt_state,
     set_line_map,
     timed,
@@ -91,14 +92,17 @@ def validate(request: dict[str, Any], emit: Any) -> None:
 
     _repeat_pass(ns, f, g, states, outs, joints, rewards, lines)
     assert length is not None
-    first = [("ok", outs[i].tobytes() + np.float64(rewards[i]).tobytes()) for i in range(n)]
-    per_state_us = float(np.median(f_us)) + float(np.median(g_us))
-    order_pass(f, g, states, first, d, per_state_us, max(timeout, 1.0))
 
     # Edge states: odd results are warnings, but a hang or a slow call is a rejection
     # (training meets such states too).
     warnings, edge_us = _edge_states(f, g, states, d, length, bound, timeout, max_us)
 
+    # The same bits after a few hundred other calls and in a shuffled order.
+    first = [("ok", outs[i].tobytes() + np.float64(rewards[i]).tobytes()) for i in range(n)]
+    per_state_us = float(np.median(f_us)) + float(np.median(g_us))
+    order_pass(f, g, states, first, d, per_state_us, max(timeout, 1.0))
+
+    finish_leftovers(timeout)
     changed = [k for k, v in module_state(ns, LOADER_NAMES).items() if state_before.get(k) != v]
     if changed:
         raise Reject(

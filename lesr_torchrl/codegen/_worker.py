@@ -91,8 +91,10 @@ def main() -> int:
     import numpy as np
 
     # Every module the checks use is imported before the limits apply.
-    from lesr_torchrl.codegen._calls import PhaseTimeout, Reject
+    from lesr_torchrl.codegen._calls import PhaseTimeout, Reject, record_unraisable
     from lesr_torchrl.codegen._validate import validate
+
+    sys.unraisablehook = record_unraisable  # finalizers' errors are verdicts, not stderr
 
     np.seterr(all="ignore")  # NaN/inf are reported by the checks, not as warnings
     warnings.simplefilter("ignore")  # stderr is for the worker's own failures

@@ -6,7 +6,8 @@ restricted the same way), the public functions and constants of ``math``, and th
 type-hint names of ``typing``. The proxies answer every native attribute read too
 (``from numpy import _items`` and numpy's own probing see only the allowed names), and
 cannot be modified. ``np.ndarray`` is a stand-in that keeps ``isinstance`` and type
-hints but cannot be called, ``np.empty``/``np.empty_like`` give zeros,
+hints but cannot be called, ``np.errstate`` takes the modes ignore/warn/raise only
+(:func:`~lesr_torchrl.codegen.callbacks.errstate`), ``np.empty``/``np.empty_like`` give zeros,
 ``np.pad(mode="empty")`` and the string directives of ``np.r_``/``np.c_`` are refused.
 :func:`guarded_import` is the ``__import__`` of generated code: ``import`` statements
 get the proxies and nothing else.
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from lesr_torchrl.codegen.callbacks import errstate
 from lesr_torchrl.codegen.policy import NUMPY_ALLOWED, allowed_names
 
 __all__ = [
@@ -167,10 +169,12 @@ def _pad(array: Any, pad_width: Any, mode: Any = "constant", **kwargs: Any) -> A
 
 
 # Names whose numpy object is swapped for a safer one with the same signature:
+# ``np.errstate``'s print/log/call modes run Python or write from C;
 # ``np.empty`` hands out uninitialised memory (stale heap contents of this process),
 # ``np.pad(mode="empty")`` too; string directives of ``np.r_``/``np.c_`` read the
 # caller's frame.
 _NUMPY_SUBSTITUTES: dict[str, Any] = {
+    "errstate": errstate,  # the computing modes only: no print, log or call from C
     "ndarray": _Ndarray,
     "empty": np.zeros,
     "empty_like": np.zeros_like,

@@ -31,7 +31,9 @@ the reason goes back to the LLM verbatim. What is refused:
   a route this rule does not see fails when it runs);
 * calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
   ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
-  directive;
+  directive; calls that make numpy's C code call Python or print
+  (:mod:`~lesr_torchrl.codegen.callbacks`: ``np.errstate`` modes other than
+  ignore/warn/raise, ``call=``, an object dtype spelled ``"O"``);
 * classes, generator functions (``yield``), ``async``, ``match``, decorators, module-level statements other than imports,
   constants, functions and docstrings;
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
@@ -48,6 +50,7 @@ from __future__ import annotations
 import ast
 import difflib
 
+from lesr_torchrl.codegen.callbacks import callback_problem
 from lesr_torchrl.codegen.compiler import compile_module
 from lesr_torchrl.codegen.policy import (
     ALLOWED_MODULES,
@@ -322,6 +325,9 @@ class _Checker:
             )
         elif isinstance(node, ast.Call):
             self._uninitialised(node)
+            why = callback_problem(node, lambda n: self._module_of(n) == "numpy")
+            if why is not None:
+                raise self.reject(node, why)
         elif (
             isinstance(node, ast.Subscript)
             and isinstance(node.value, ast.Attribute)
