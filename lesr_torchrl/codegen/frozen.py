@@ -142,7 +142,7 @@ class _Walk:
             return out
         if isinstance(value, np.generic) and value.dtype.kind in _NUMERIC_KINDS:
             return value
-        if kind is np.dtype and value.kind in _NUMERIC_KINDS and value.fields is None:
+        if isinstance(value, np.dtype) and value.kind in _NUMERIC_KINDS and value.fields is None:
             return value
         if kind is types.FunctionType and value.__code__.co_filename == GENERATED_FILENAME:
             return self._function(value, where)
