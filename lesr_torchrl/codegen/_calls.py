@@ -22,6 +22,7 @@ from lesr_torchrl.codegen.policy import GENERATED_FILENAME, answer_line
 __all__ = [
     "PhaseTimeout",
     "Reject",
+    "StateLabel",
     "call",
     "finish_leftovers",
     "record_unraisable",
@@ -75,6 +76,23 @@ def fmt_state(s: Any) -> str:
     return np.array2string(np.asarray(s), precision=3, separator=", ", max_line_width=10_000)
 
 
+class StateLabel:
+    """``state i of n (s = ...)``, formatted only when a reason quotes it (formatting a
+    state costs as much as a call; most labels are never shown)."""
+
+    __slots__ = ("_text", "_state")
+
+    def __init__(self, text: str, state: Any):
+        self._text = text  # with one ``{}`` where the state goes
+        self._state = state
+
+    def __str__(self) -> str:
+        return self._text.format(fmt_state(self._state))
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
 def describe(err: BaseException, code_lines: list[str]) -> str:
     """What generated code raised, in one line, with the answer's line it came from."""
     msg = str(err)
@@ -93,7 +111,7 @@ def _hint(err: BaseException) -> str:
     return ""
 
 
-def call(fn: Any, arg: Any, name: str, where: str, code_lines: list[str]) -> Any:
+def call(fn: Any, arg: Any, name: str, where: object, code_lines: list[str]) -> Any:
     """``fn(arg)``; whatever the generated code raises becomes a :class:`Reject`."""
     try:
         return fn(arg)
@@ -157,7 +175,7 @@ def check_time(
     times_us: list[float],
     max_us: float,
     retime: Any = None,
-    labels: list[str] | None = None,
+    labels: list[Any] | None = None,
 ) -> None:
     """Judge on the slowest state: the function runs on every env step, every state.
 

@@ -22,8 +22,8 @@ from lesr_torchrl.codegen.convert import as_reward, as_vector
 
 __all__ = ["as_training_states", "joint_state", "mixed_states", "order_pass", "pair_outputs"]
 
-MIN_MIXED, MAX_MIXED = 32, 256  # states mixed from the real ones for the order pass
-_ORDER_BUDGET_S = 0.25  # what the order pass may cost a healthy pair (sets the count)
+MIN_MIXED, MAX_MIXED = 32, 160  # states mixed from the real ones for the order pass
+_ORDER_BUDGET_S = 0.1  # what the order pass may cost a healthy pair (sets the count)
 
 
 def as_training_states(states: np.ndarray) -> np.ndarray:

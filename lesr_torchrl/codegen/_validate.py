@@ -22,6 +22,7 @@ import numpy as np
 from lesr_torchrl.codegen._calls import (
     PhaseTimeout,
     Reject,
+    StateLabel,
     call,
     check_time,
     describe,
@@ -81,7 +82,7 @@ def validate(request: dict[str, Any], emit: Any) -> None:
     uninitialised(f, "revise_state", [(f"state {i} of {n}", states[i]) for i in probes], lines)
 
     outs, f_us, length = _revise_pass(f, states, lines, rtol, atol, max_us)
-    labels = [f"state {i} of {n} (s = {fmt_state(states[i])})" for i in range(n)]
+    labels = [StateLabel(f"state {i} of {n} (s = {{}})", states[i]) for i in range(n)]
     check_time("revise_state", f_us, max_us, lambda i: timed(f, states[i].copy()), labels)
 
     # intrinsic_reward's argument as training builds it: s, then the float32 features.
@@ -169,7 +170,7 @@ def _revise_pass(
     length = None
     for i in range(n):
         s = states[i].copy()
-        where = f"state {i} of {n} (s = {fmt_state(states[i])})"
+        where = StateLabel(f"state {i} of {n} (s = {{}})", states[i])
         t0 = time.perf_counter()
         raw = call(f, s, "revise_state", where, lines)
         f_us.append((time.perf_counter() - t0) * 1e6)
@@ -256,7 +257,9 @@ def _reward_pass(
     rewards: list[float] = []
     g_us: list[float] = []
     for i, u in enumerate(outs):
-        where = f"state {i} of {n} (updated_s = revise_state(s) with s = {fmt_state(states[i])})"
+        where = StateLabel(
+            f"state {i} of {n} (updated_s = revise_state(s) with s = {{}})", states[i]
+        )
         arg = u.copy()
         t0 = time.perf_counter()
         raw = call(g, arg, "intrinsic_reward", where, lines)
