@@ -124,6 +124,18 @@ def test_defaults_closures_and_function_attributes_follow_the_same_rule():
         admit_module({"g": plain}, {})
 
 
+def test_constant_defaults_stay_accepted():
+    code = _module(
+        "def _scaled(s, w=(1.0, -2.0), *, eps=1e-8, name='x'):\n"
+        "    return float(np.dot(s[:2], w)) / (1.0 + eps)\n",
+        "\ndef revise_state(s, k=3):\n    return np.concatenate([s, [_scaled(s)] * k])\n\n"
+        "def intrinsic_reward(updated_s):\n    return float(np.tanh(updated_s[-1]))\n",
+    )
+    static_check(code)
+    ns = exec_module(code)
+    assert ns["_scaled"](np.ones(2)) == pytest.approx(-1.0)
+
+
 def test_loader_names_cannot_be_rebound():
     reason = _load_reason("np = [0]\n" + TAIL.replace("np.", "math."))
     assert "rebinds `np`" in reason

@@ -63,7 +63,7 @@ def _outcome(f: Any, g: Any, s: np.ndarray, d: int) -> tuple[str, bytes]:
 def pair_outputs(f: Any, g: Any, states: np.ndarray, d: int) -> list[tuple[str, bytes]]:
     """The second worker's run: the mixed states first (reversed), then the real states
     in another shuffled order; the real states' results returned in their order."""
-    for s in mixed_states(states, MIN_MIXED, seed=1)[::-1]:
+    for s in mixed_states(states, MIN_MIXED)[::-1]:  # the main worker's first ones
         _outcome(f, g, s, d)
     order = np.random.default_rng(2).permutation(states.shape[0])
     results: dict[int, tuple[str, bytes]] = {}

@@ -91,11 +91,15 @@ def callback_problem(call: ast.Call, is_numpy: Callable[[ast.AST], bool]) -> str
 
 
 def _is_object(spelling: str) -> bool:
+    import warnings
+
     import numpy as np
 
     if len(spelling) > 16:
         return False
     try:
-        return np.dtype(spelling).kind == "O"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy deprecates some spellings ("a")
+            return np.dtype(spelling).kind == "O"
     except (TypeError, ValueError, SyntaxError):
         return False

@@ -122,9 +122,11 @@ class _Walk:
         if kind in _ATOMS or id(value) in self.handed_out:
             return value
         if kind is tuple:
-            return tuple(self.admit(v, f"{where}[{i}]") for i, v in enumerate(value))
+            items = tuple(self.admit(v, f"{where}[{i}]") for i, v in enumerate(value))
+            return value if all(a is b for a, b in zip(items, value, strict=True)) else items
         if kind is frozenset:
-            return frozenset(self.admit(v, f"an element of {where}") for v in value)
+            elements = [(v, self.admit(v, f"an element of {where}")) for v in value]
+            return value if all(a is b for a, b in elements) else frozenset(b for _, b in elements)
         if kind is list:
             return FrozenList(self.admit(v, f"{where}[{i}]") for i, v in enumerate(value))
         if kind is set:
