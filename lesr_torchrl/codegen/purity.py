@@ -4,7 +4,8 @@ A function may not write into, or call a mutating method on, a module-level vari
 or a local alias of one (``h = _H; h.append(s)``), nor pass one as a ufunc's output
 (``out=_B``, ``np.add(a, b, _B)``); default argument values must be constants. The
 static check (:mod:`~lesr_torchrl.codegen.static`) reports what this finds with the
-line; the loader makes module-level values read-only too, so a route these rules do
+line; the loader admits module-level values from a closed list of immutable kinds
+(read-only copies, :mod:`~lesr_torchrl.codegen.frozen`), so a route these rules do
 not see fails when it runs.
 """
 

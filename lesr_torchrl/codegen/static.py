@@ -27,7 +27,7 @@ the reason goes back to the LLM verbatim. What is refused:
   function writing into or calling a mutating method on a module-level variable or
   a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
   output (``out=_B``, ``np.add(a, b, _B)``), mutable default arguments: all of them
-  keep state between calls (the loader makes module-level values read-only too, so
+  keep state between calls (the loader admits only read-only module-level values too, so
   a route this rule does not see fails when it runs);
 * calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
   ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
