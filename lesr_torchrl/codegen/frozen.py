@@ -206,14 +206,15 @@ def admit_module(namespace: dict[str, Any], loader: dict[str, Any]) -> None:
         CodeRejected: ``stage="load"``, naming the first value outside the closed list.
 
     Examples:
-        >>> ns = {"W": [1.0, 2.0], "E": ValueError([])}
+        >>> ns = {"W": [1.0, 2.0]}
+        >>> admit_module(ns, {})
+        >>> type(ns["W"]).__name__
+        'read_only_list'
         >>> try:
-        ...     admit_module(ns, {})
+        ...     admit_module({"E": ValueError([])}, {})
         ... except CodeRejected as err:
         ...     print(err.reason.split(":")[0])
         the module-level `E` is a ValueError
-        >>> type(ns["W"]).__name__
-        'read_only_list'
     """
     walk = _Walk(_handed_out(namespace))
     for name in sorted(namespace):
