@@ -135,7 +135,8 @@ def check_answer(
         timeout_s: wall-clock limit of the child process.
         memory_mb: memory the generated code may allocate.
         states: source states ``[n, d]`` to validate on (default: a cached random
-            rollout of the task, :func:`source_states`).
+            rollout of the task, :func:`source_states`), rounded to float32 values as
+            training feeds them.
 
     Returns:
         A :class:`Verdict`; ``verdict.answer`` keeps the full answer.
@@ -189,7 +190,8 @@ def check_code(
         task: a :class:`~lesr_torchrl.tasks.base.Task` or a task id.
         timeout_s: wall-clock limit of the child process.
         memory_mb: memory the generated code may allocate.
-        states: source states ``[n, d]`` (default: :func:`source_states`).
+        states: source states ``[n, d]`` (default: :func:`source_states`), rounded to
+            float32 values as training feeds them.
         line_map: where each code line sits in the answer it was extracted from
             (reasons then name the answer's lines); ``None``: the code is the file.
 
