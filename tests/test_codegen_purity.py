@@ -570,3 +570,18 @@ def test_computing_error_modes_and_float_dtypes_stay_accepted():
     )
     v = check_code(code, TASK)
     assert v.accepted, v.reason
+
+
+def test_numpy_calling_a_generated_function_still_goes_through_the_guard():
+    # np.vectorize calls the function from numpy's code: it is still restricted code.
+    code = _module(
+        "",
+        "\ndef _peek(x):\n    return x.tofile\n\ndef _sq(x):\n    return x * x\n\n"
+        "def revise_state(s):\n    return np.concatenate([s, np.vectorize(_sq)(s[:2])])\n\n"
+        "def intrinsic_reward(updated_s):\n    return float(np.vectorize(_peek)(updated_s[:1]))\n",
+    )
+    static_check(code)
+    ns = exec_module(code)
+    assert ns["revise_state"](np.ones(3)).tolist() == [1.0, 1.0, 1.0, 1.0, 1.0]
+    with pytest.raises(AttributeError, match="not available to generated code"):
+        ns["intrinsic_reward"](np.ones(3))
