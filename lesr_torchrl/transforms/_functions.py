@@ -100,7 +100,9 @@ class FunctionCaller:
         bound: largest magnitude let through (the checker's reward bound); ``None``:
             float32's range only.
         call_limit_s: a call running longer raises :class:`CandidateTimeoutError`
-            (see :mod:`lesr_torchrl.watchdog`); ``None``: no limit.
+            (see :mod:`lesr_torchrl.watchdog`, which also finalizes what a call leaves
+            for the garbage collector within it: a finalizer's error is the call's
+            :class:`CandidateFunctionError`); ``None``: no limit.
 
     Examples:
         >>> f = FunctionCaller(lambda u: u[0] * 1e9, "intrinsic_reward", batched=False,
