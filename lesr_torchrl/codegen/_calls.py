@@ -9,6 +9,7 @@ Imported by the child only (numpy, no torch).
 
 from __future__ import annotations
 
+import gc
 import signal
 import time
 import traceback
@@ -21,7 +22,10 @@ from lesr_torchrl.codegen.policy import GENERATED_FILENAME, answer_line
 __all__ = [
     "PhaseTimeout",
     "Reject",
+    "StateLabel",
     "call",
+    "finish_leftovers",
+    "record_unraisable",
     "check_time",
     "describe",
     "fmt_state",
@@ -72,6 +76,23 @@ def fmt_state(s: Any) -> str:
     return np.array2string(np.asarray(s), precision=3, separator=", ", max_line_width=10_000)
 
 
+class StateLabel:
+    """``state i of n (s = ...)``, formatted only when a reason quotes it (formatting a
+    state costs as much as a call; most labels are never shown)."""
+
+    __slots__ = ("_text", "_state")
+
+    def __init__(self, text: str, state: Any):
+        self._text = text  # with one ``{}`` where the state goes
+        self._state = state
+
+    def __str__(self) -> str:
+        return self._text.format(fmt_state(self._state))
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
 def describe(err: BaseException, code_lines: list[str]) -> str:
     """What generated code raised, in one line, with the answer's line it came from."""
     msg = str(err)
@@ -90,7 +111,7 @@ def _hint(err: BaseException) -> str:
     return ""
 
 
-def call(fn: Any, arg: Any, name: str, where: str, code_lines: list[str]) -> Any:
+def call(fn: Any, arg: Any, name: str, where: object, code_lines: list[str]) -> Any:
     """``fn(arg)``; whatever the generated code raises becomes a :class:`Reject`."""
     try:
         return fn(arg)
@@ -111,12 +132,50 @@ def call(fn: Any, arg: Any, name: str, where: str, code_lines: list[str]) -> Any
         raise Reject(f"{name} raised {describe(err, code_lines)} on {where}{_hint(err)}") from None
 
 
+_UNRAISABLE: list[str] = []  # what finalizers raised in this process (sys.unraisablehook)
+
+
+def record_unraisable(unraisable: Any) -> None:
+    """The child's ``sys.unraisablehook``: an error in a finalizer is kept, not printed."""
+    value = unraisable.exc_value
+    _UNRAISABLE.append(f"{type(value).__name__}: {str(value)[:200]}")
+    if isinstance(value, PhaseTimeout):
+        signal.setitimer(signal.ITIMER_REAL, 0.01)  # the next finalizer that loops, too
+
+
+def finish_leftovers(timeout: float) -> None:
+    """Finalize whatever the calls left behind, under a timer; reject what it raised.
+
+    A generator, cycle or object with a finalizer left by a call runs its cleanup when
+    the garbage collector frees it, in training outside any call; here it runs now.
+    """
+    try:
+        with timer(timeout):
+            gc.collect()
+    except PhaseTimeout:
+        _UNRAISABLE.append("PhaseTimeout")
+    if _UNRAISABLE:
+        what = _UNRAISABLE[0]
+        if what.startswith("PhaseTimeout"):
+            raise Reject(
+                f"code the functions left behind (a finalizer run by the garbage "
+                f"collector) did not finish within {timeout:g} s; the functions must "
+                "only compute and return",
+                "timeout",
+            )
+        raise Reject(
+            f"code the functions left behind raised {what} when the garbage collector "
+            "finalized it, after the call had returned; the functions must only compute "
+            "and return"
+        )
+
+
 def check_time(
     name: str,
     times_us: list[float],
     max_us: float,
     retime: Any = None,
-    labels: list[str] | None = None,
+    labels: list[Any] | None = None,
 ) -> None:
     """Judge on the slowest state: the function runs on every env step, every state.
 

@@ -114,17 +114,21 @@ def _fingerprint(value: Any) -> Any:
 
 
 def module_state(ns: dict[str, Any], base: set[str]) -> dict[str, Any]:
+    """Fingerprints of the module's own values (not the loader's names, nor the
+    ``__warningregistry__`` Python's warnings write there when numpy warns)."""
+    names = [k for k in ns if k not in base and k != "__warningregistry__"]
     try:
-        return {k: _fingerprint(v) for k, v in ns.items() if k not in base}
+        return {k: _fingerprint(ns[k]) for k in names}
     except RecursionError:
-        return {k: ("object", id(v)) for k, v in ns.items() if k not in base}
+        return {k: ("object", id(ns[k])) for k in names}
 
 
-def digest(outs: Any, rewards: Any) -> str:
+def digest(outcomes: list[tuple[str, bytes]]) -> str:
+    """One hash of every state's results (:func:`~lesr_torchrl.codegen._order.pair_outputs`
+    form), compared between the two workers."""
     h = hashlib.sha256()
-    for out in outs:
-        h.update(np.ascontiguousarray(out, dtype=np.float64).tobytes())
-    h.update(np.asarray(rewards, dtype=np.float64).tobytes())
+    for kind, bits in outcomes:
+        h.update(kind.encode() + len(bits).to_bytes(8, "little") + bits)
     return h.hexdigest()
 
 

@@ -27,12 +27,14 @@ the reason goes back to the LLM verbatim. What is refused:
   function writing into or calling a mutating method on a module-level variable or
   a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
   output (``out=_B``, ``np.add(a, b, _B)``), mutable default arguments: all of them
-  keep state between calls (the loader makes module-level values read-only too, so
+  keep state between calls (the loader admits only read-only module-level values too, so
   a route this rule does not see fails when it runs);
 * calls that leave entries unwritten: ``np.pad(mode="empty")``, a ufunc or
   ``clip`` with ``where=`` and no ``out=``; ``np.r_``/``np.c_`` with a string
-  directive;
-* classes, ``async``, ``match``, decorators, module-level statements other than imports,
+  directive; calls that make numpy's C code call Python or print
+  (:mod:`~lesr_torchrl.codegen.callbacks`: ``np.errstate`` modes other than
+  ignore/warn/raise, ``call=``, an object dtype spelled ``"O"``);
+* classes, generator functions (``yield``), ``async``, ``match``, decorators, module-level statements other than imports,
   constants, functions and docstrings;
 * a missing or misnamed ``revise_state``/``intrinsic_reward``, or one that cannot be
   called with exactly one argument.
@@ -48,6 +50,7 @@ from __future__ import annotations
 import ast
 import difflib
 
+from lesr_torchrl.codegen.callbacks import callback_problem
 from lesr_torchrl.codegen.compiler import compile_module
 from lesr_torchrl.codegen.policy import (
     ALLOWED_MODULES,
@@ -116,6 +119,10 @@ _INSPECT_ATTRS = frozenset(
     """.split()
 )
 _FORMAT_ATTRS = frozenset(["format", "format_map"])
+_GENERATOR_WHY = (
+    "generator functions (`yield`) are not allowed: a generator left unfinished runs its "
+    "cleanup later, outside the call and its time limit; build and return a list or array"
+)
 
 
 def _quote(lines: list[str], lineno: int | None) -> str:
@@ -318,6 +325,9 @@ class _Checker:
             )
         elif isinstance(node, ast.Call):
             self._uninitialised(node)
+            why = callback_problem(node, lambda n: self._module_of(n) == "numpy")
+            if why is not None:
+                raise self.reject(node, why)
         elif (
             isinstance(node, ast.Subscript)
             and isinstance(node.value, ast.Attribute)
@@ -340,6 +350,8 @@ class _Checker:
             )
         elif isinstance(node, ast.ClassDef):
             raise self.reject(node, "class definitions are not allowed; write plain functions")
+        elif isinstance(node, (ast.Yield, ast.YieldFrom)):
+            raise self.reject(node, _GENERATOR_WHY)
         elif isinstance(node, ast.Match):
             raise self.reject(node, "`match` statements are not allowed; use if/elif")
         elif isinstance(node, (ast.AsyncFunctionDef, ast.Await, ast.AsyncFor, ast.AsyncWith)):
