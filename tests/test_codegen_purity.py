@@ -585,3 +585,58 @@ def test_numpy_calling_a_generated_function_still_goes_through_the_guard():
     assert ns["revise_state"](np.ones(3)).tolist() == [1.0, 1.0, 1.0, 1.0, 1.0]
     with pytest.raises(AttributeError, match="not available to generated code"):
         ns["intrinsic_reward"](np.ones(3))
+
+
+# ---------------------------------------------------------- addresses in memory
+
+_BY_ADDRESS = {
+    "a set of functions iterated": """
+def _a(x):
+    return x
+def _b(x):
+    return x
+def revise_state(s):
+    first = 1.0 if [f for f in {_a, _b}][0] is _a else 0.0
+    return np.concatenate([s, [first]])
+def intrinsic_reward(s):
+    return 0.0
+""",
+    "a function's repr": """
+def _a(x):
+    return x
+def revise_state(s):
+    v = float(int(repr(_a)[-3:-1], 16) % 7)
+    return np.concatenate([s, [v]])
+def intrinsic_reward(s):
+    return 0.0
+""",
+}
+
+
+@pytest.mark.parametrize("name", sorted(_BY_ADDRESS))
+def test_results_that_depend_on_addresses_are_refused(name):
+    # The second worker runs the pair in several memory layouts; a training process
+    # lays its objects out otherwise again.
+    for _ in range(3):  # every time, not by luck of the layout
+        verdict = check_code("import numpy as np\n" + _BY_ADDRESS[name], TASK)
+        assert not verdict.accepted and verdict.stage == "validate", name
+        assert "where its objects lie in memory" in verdict.reason
+
+
+def test_a_dict_of_functions_and_a_set_of_numbers_stay_accepted():
+    code = """import numpy as np
+def _a(x):
+    return x
+def _b(x):
+    return -x
+def revise_state(s):
+    order = sorted({3, 1, 2})
+    fns = {"a": _a, "b": _b}
+    first = [name for name in fns][0]
+    v = float(order[0]) + (1.0 if first == "a" else 0.0) + float(fns["b"](s[0]))
+    return np.concatenate([s, [v]])
+def intrinsic_reward(s):
+    return float(s[0]) * 0.01
+"""
+    verdict = check_code(code, TASK)
+    assert verdict.accepted, verdict.reason

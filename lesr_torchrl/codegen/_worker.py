@@ -60,20 +60,44 @@ def outputs(request: dict[str, Any]) -> dict[str, Any]:
     Returns:
         ``{"phase": "outputs", "digest": ...}`` (the same digest
         :func:`~lesr_torchrl.codegen._validate.validate` reports for the same results),
-        or ``{"phase": "outputs", "error": ...}``.
+        ``{"phase": "outputs", "layout": True}`` when the results differ between the
+        memory layouts it ran the pair in, or ``{"phase": "outputs", "error": ...}``.
     """
     from lesr_torchrl.codegen._order import as_training_states, pair_outputs
     from lesr_torchrl.codegen._probes import digest
     from lesr_torchrl.codegen.sandbox import exec_module
 
+    digests = []
     try:
-        ns = exec_module(request["code"])
-        f, g = ns["revise_state"], ns["intrinsic_reward"]
         states = as_training_states(request["states"])
-        outcomes = pair_outputs(f, g, states, int(request["source_dim"]))
+        for shift in range(_LAYOUTS):
+            _shift_addresses(shift)
+            ns = exec_module(request["code"])
+            _PADDING.append(ns)  # alive: the next layout's objects go elsewhere
+            f, g = ns["revise_state"], ns["intrinsic_reward"]
+            digests.append(digest(pair_outputs(f, g, states, int(request["source_dim"]))))
     except BaseException as err:  # any failure here is a difference from the main run
         return {"phase": "outputs", "error": f"{type(err).__name__}: {str(err)[:200]}"}
-    return {"phase": "outputs", "digest": digest(outcomes)}
+    if len(set(digests)) > 1:  # the parent names the cause
+        return {"phase": "outputs", "layout": True}
+    return {"phase": "outputs", "digest": digests[0]}
+
+
+_PADDING: list[Any] = []
+# Memory layouts the second worker runs the pair in: its functions at other addresses
+# each time (a set of two functions takes both orders within four shifts).
+_LAYOUTS = 4
+
+
+def _shift_addresses(shift: int) -> None:
+    """Move where this process allocates the pair's next objects: ``shift`` (plus a
+    per-process odd number of) function objects, dicts and small lists kept alive. A
+    pair whose results depend on addresses (a set of its functions iterated, a
+    function's ``repr``) computes something else in one of the layouts, as it would in
+    a training process."""
+    n = shift + (1 + 2 * (os.getpid() % 29) if not _PADDING else 0)
+    for _ in range(n):
+        _PADDING.append((lambda: None, {}, [0] * 3))
 
 
 def main() -> int:

@@ -252,6 +252,17 @@ def check_code(
         return Verdict(
             False, str(main.get("stage", "validate")), str(main.get("reason")), code=code
         )
+    if second is not None and second.get("layout"):
+        return Verdict(
+            False,
+            "validate",
+            "in a second process the same code gave different results in different memory "
+            "layouts: the result depends on where its objects lie in memory (a set of "
+            "functions iterated, a function's repr or id), which differs in every "
+            "training process; use a list or tuple, and compute every value from the "
+            "argument alone",
+            code=code,
+        )
     if second is None or second.get("digest") != main.get("digest"):
         got = "did not finish" if second is None else "gave different results"
         if second is not None and second.get("error"):
