@@ -87,6 +87,11 @@ def _plugins(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    # Whatever the terminal's encoding, printing never raises: a character it cannot
+    # show is written as its escape (candidate text is made inert before, too).
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     # Plug-ins register before the parser is built (their names are --algo / --llm
     # choices) and, through the environment, in every worker process.
     plugins = [m for m in _plugins(argv) if m]

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from lesr_torchrl import rundir
+from lesr_torchrl._inert import inert
 from lesr_torchrl.records import CheckRecord, FinalSummary
 from lesr_torchrl.results import mean_std
 
@@ -385,7 +386,7 @@ def _markdown(info: dict[str, Any], plots: list[str]) -> str:
         failed = [c for c in cands if c["status"] not in ("ok", "not trained") and c["error"]]
         for c in failed:
             first = str(c["error"]).strip().splitlines()
-            lines.append(f"\n- candidate {c['sample']}: {first[-1] if first else ''}")
+            lines.append(f"\n- candidate {c['sample']}: {inert(first[-1]) if first else ''}")
         lines.append("")
     lines += ["## Best candidate", ""]
     if best.get("found"):

@@ -39,6 +39,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from lesr_torchrl._inert import inert, inert_lines
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.results import CandidateResult
 from lesr_torchrl.tasks.base import Task
@@ -192,10 +193,11 @@ def train(
         if config.raise_errors and not isinstance(err, CandidateFunctionError):
             raise
         result.status = "failed"
+        # A traceback quotes the candidate's exception text: inert, line by line.
         result.error = (
-            str(err)
+            inert(str(err))
             if isinstance(err, CandidateFunctionError)
-            else "".join(traceback.format_exception(err)).strip()
+            else inert_lines("".join(traceback.format_exception(err)).strip())
         )
         if not isinstance(err, CandidateFunctionError):
             _log.error("training %s failed:\n%s", task.id, result.error)

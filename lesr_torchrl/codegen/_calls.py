@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from lesr_torchrl._inert import inert, quoted
 from lesr_torchrl.codegen.policy import GENERATED_FILENAME, answer_line
 
 __all__ = [
@@ -64,7 +65,7 @@ def _code_line(code_lines: list[str], tb: Any) -> str:
     if lineno is None:
         return ""
     text = code_lines[lineno - 1].strip() if 1 <= lineno <= len(code_lines) else ""
-    return f" at line {answer_line(_LINE_MAP, lineno)} (`{text[:80]}`)"
+    return f" at line {answer_line(_LINE_MAP, lineno)} (`{inert(text, 80)}`)"
 
 
 def fmt_state(s: Any) -> str:
@@ -74,9 +75,9 @@ def fmt_state(s: Any) -> str:
 
 def describe(err: BaseException, code_lines: list[str]) -> str:
     """What generated code raised, in one line, with the answer's line it came from."""
-    msg = str(err)
-    if len(msg) > 200:
-        msg = msg[:197] + "..."
+    # The message is the candidate's text: a quoted, escaped fragment (never markup,
+    # never a line of its own).
+    msg = quoted(str(err), 200)
     return f"{type(err).__name__}: {msg}{_code_line(code_lines, err.__traceback__)}"
 
 

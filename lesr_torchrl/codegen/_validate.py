@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from lesr_torchrl._inert import quoted
 from lesr_torchrl.codegen._calls import (
     PhaseTimeout,
     Reject,
@@ -387,7 +388,7 @@ def _edge_states(
                 "timeout",
             ) from None
         except BaseException as err:
-            found.append(f"{type(err).__name__} on {label}: {str(err)[:120]}")
+            found.append(f"{type(err).__name__} on {label}: {quoted(str(err), 120)}")
         for fname, fn, arg, us in measured:
             times[0 if fname == "revise_state" else 1].append(us)
             if us > max_us:

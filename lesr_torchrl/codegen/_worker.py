@@ -21,6 +21,8 @@ import resource
 import sys
 from typing import Any
 
+from lesr_torchrl._inert import quoted
+
 __all__ = ["main", "outputs"]
 
 
@@ -71,7 +73,7 @@ def outputs(request: dict[str, Any]) -> dict[str, Any]:
         outs = [as_vector(f(s.copy())) for s in states]
         rewards = [as_reward(g(u.copy())) for u in outs]
     except BaseException as err:  # any failure here is a difference from the main run
-        return {"phase": "outputs", "error": f"{type(err).__name__}: {str(err)[:200]}"}
+        return {"phase": "outputs", "error": f"{type(err).__name__}: {quoted(str(err))}"}
     return {"phase": "outputs", "digest": digest(outs, rewards)}
 
 
@@ -122,7 +124,7 @@ def main() -> int:
                 "phase": "main",
                 "ok": False,
                 "stage": "validate",
-                "reason": f"the code raised {type(err).__name__}: {str(err)[:200]}",
+                "reason": f"the code raised {type(err).__name__}: {quoted(str(err))}",
             }
         )
     out.flush()

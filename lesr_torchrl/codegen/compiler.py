@@ -24,6 +24,7 @@ from typing import Any
 from RestrictedPython import compile_restricted_exec
 from RestrictedPython.transformer import RestrictingNodeTransformer
 
+from lesr_torchrl._inert import inert
 from lesr_torchrl.codegen.policy import (
     BUILTIN_NAMES,
     GENERATED_FILENAME,
@@ -353,7 +354,7 @@ def compile_module(code: str, *, line_map: tuple[int, ...] | None = None) -> Any
         where = ""
         if lineno is not None and 1 <= lineno <= len(lines):
             shown = answer_line(line_map, lineno)
-            where = f"line {shown} (`{lines[lineno - 1].strip()[:80]}`): "
+            where = f"line {shown} (`{inert(lines[lineno - 1].strip(), 80)}`): "
         raise CodeRejected(
             f"{where}{message.rstrip('.')}; only plain numerical code is allowed",
             "static",

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from lesr_torchrl._inert import inert
+
 __all__ = ["CheckedCode", "CodeRejected", "Verdict"]
 
 
@@ -43,6 +45,10 @@ class CheckedCode:
     warnings: tuple[str, ...] = ()
     max_call_s: float = 0.0
 
+    def __post_init__(self) -> None:
+        # Warnings quote what candidate code raised: inert text, one line each.
+        object.__setattr__(self, "warnings", tuple(inert(w) for w in self.warnings))
+
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict (``check.json``'s ``checked``)."""
         return asdict(self)
@@ -67,6 +73,9 @@ class Verdict:
     ``reason`` is written for the LLM: it is fed back verbatim when the answer is
     rejected. ``stage`` says where it failed: ``"extract"``, ``"static"``,
     ``"load"``, ``"validate"``, ``"timeout"``, ``"memory"``, ``"crash"``, or ``"ok"``.
+    ``reason`` and ``warnings`` are inert text (:func:`lesr_torchrl._inert.inert`):
+    one line each, no control characters or escape sequences, every code point
+    encodable, whatever the candidate's exceptions said.
     """
 
     accepted: bool
@@ -76,6 +85,11 @@ class Verdict:
     answer: str = ""
     code: str = ""
     warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stage", inert(self.stage, 40))
+        object.__setattr__(self, "reason", inert(self.reason))
+        object.__setattr__(self, "warnings", tuple(inert(w) for w in self.warnings))
 
 
 class CodeRejected(Exception):
@@ -94,6 +108,7 @@ class CodeRejected(Exception):
     """
 
     def __init__(self, reason: str, stage: str = "static", lineno: int | None = None):
+        reason = inert(reason)
         super().__init__(reason)
         self.reason = reason
         self.stage = stage

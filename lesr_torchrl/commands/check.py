@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.text import Text
 
+    from lesr_torchrl._inert import inert
     from lesr_torchrl.codegen import check
     from lesr_torchrl.tasks import get_task
 
@@ -122,10 +123,12 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"  slowest call: {c.max_call_s * 1e3:.3f} ms")
         console.print(f"  batched: {'yes' if c.batched else 'no (called per state)'}")
         for w in c.warnings:
-            console.print(Text.assemble("  ", ("warning:", "yellow"), " ", w), soft_wrap=True)
+            console.print(
+                Text.assemble("  ", ("warning:", "yellow"), " ", inert(w)), soft_wrap=True
+            )
         return 0
     console.print(
         Text.assemble(("rejected", "bold red"), f" on {task.id} (stage: {verdict.stage})")
     )
-    console.print(Text(verdict.reason), soft_wrap=True)
+    console.print(Text(inert(verdict.reason)), soft_wrap=True)
     return 1

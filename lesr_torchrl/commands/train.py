@@ -106,8 +106,9 @@ def _fail(console, message: str) -> int:
 
 
 def _one_line(text: str, limit: int = 400) -> str:
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    from lesr_torchrl._inert import inert
+
+    return inert(" ".join(str(text).split()), limit)
 
 
 def _read_code(console, path_text: str) -> str | None:
@@ -179,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         verdict = check_answer(text, task)
         if not verdict.accepted:
             console.print(f"{args.code} was rejected ({verdict.stage}):", style="red", markup=False)
-            console.print(verdict.reason, markup=False, highlight=False)
+            console.print(_one_line(verdict.reason, 4000), markup=False, highlight=False)
             return 2
         code = verdict.checked
     out = Path(args.out or f"runs/train-{task.id}-{time.strftime('%Y%m%d-%H%M%S')}")

@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from lesr_torchrl._inert import inert, quoted
 from lesr_torchrl.watchdog import CallTimeout, watch_call
 
 __all__ = ["CandidateFunctionError", "CandidateTimeoutError", "FunctionCaller"]
@@ -45,7 +46,7 @@ class CandidateFunctionError(RuntimeError):
     def __init__(self, function: str, state: np.ndarray, reason: str):
         self.function = function
         self.state = np.asarray(state)
-        self.reason = reason
+        self.reason = reason = inert(reason)  # it quotes what the candidate raised
         super().__init__(
             f"{function} failed on state {_shown(self.state)}: {reason}. The function passed "
             f"validation but this state (reached during training) breaks it; fix the code so "
@@ -178,7 +179,9 @@ class FunctionCaller:
         except CallTimeout:
             raise CandidateTimeoutError(self.name, x, self.call_limit_s) from None
         except Exception as err:  # the candidate's code: any exception is its failure
-            raise CandidateFunctionError(self.name, x, f"{type(err).__name__}: {err}") from err
+            raise CandidateFunctionError(
+                self.name, x, f"{type(err).__name__}: {quoted(str(err))}"
+            ) from err
         return self._check(out, x, ())
 
     def _many(self, flat: np.ndarray) -> np.ndarray:
@@ -191,7 +194,7 @@ class FunctionCaller:
             for row in flat:
                 self._one(row)
             raise CandidateFunctionError(
-                self.name, flat, f"{type(err).__name__} on the batch: {err}"
+                self.name, flat, f"{type(err).__name__} on the batch: {quoted(str(err))}"
             ) from err
         return self._check(out, flat, (flat.shape[0],))
 
