@@ -43,6 +43,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from lesr_torchrl._inert import inert, inert_lines, quoted
+from lesr_torchrl.codegen._stages import CheckerUnavailable, internal_failure, run_stage
 from lesr_torchrl.codegen.types import CheckedCode, CodeRejected, Verdict
 
 if TYPE_CHECKING:
@@ -151,7 +153,7 @@ def check_answer(
     from lesr_torchrl.codegen.extract import extract_code_lines
 
     try:
-        code, line_map = extract_code_lines(answer)
+        code, line_map = run_stage("extract", timeout_s, extract_code_lines, answer)
     except CodeRejected as err:
         return Verdict(False, err.stage, err.reason, answer=answer)
     verdict = check_code(
@@ -212,11 +214,30 @@ def check_code(
         if not np.isfinite(states).all():
             raise ValueError("states contain NaN or inf; pass real (finite) source states")
     try:
-        static_check(code, line_map=line_map)
+        # Under the child's limit: the parent's analysis of hostile text is bounded too.
+        run_stage("static", timeout_s, static_check, code, line_map=line_map)
     except CodeRejected as err:
         return Verdict(False, err.stage, err.reason, code=code)
     if states is None:
         states = source_states(task)
+    try:
+        return _validated(code, task, states, timeout_s, memory_mb, line_map)
+    except CheckerUnavailable:
+        raise
+    except Exception as err:  # the checker's own failure: a rejection naming the stage
+        failure = internal_failure("validate", err)
+        return Verdict(False, failure.stage, failure.reason, code=code)
+
+
+def _validated(
+    code: str,
+    task: Task,
+    states: np.ndarray,
+    timeout_s: float,
+    memory_mb: float,
+    line_map: tuple[int, ...] | None,
+) -> Verdict:
+    """The child processes' verdict on code that passed the static check."""
     d = task.source_dim
     request = {
         "code": code,
@@ -243,7 +264,7 @@ def check_code(
     if second is None or second.get("digest") != main.get("digest"):
         got = "did not finish" if second is None else "gave different results"
         if second is not None and second.get("error"):
-            got = f"raised {str(second['error'])[:200]}"
+            got = f"raised {inert(second['error'], 240)}"
         return Verdict(
             False,
             "validate",
@@ -360,9 +381,10 @@ def _run_workers(
     if not started and not timed_out and (second_proc.returncode or 0) >= 0:
         # As for the main worker: dead before any generated code ran is an
         # installation problem, not a verdict on the candidate.
-        raise RuntimeError(
+        raise CheckerUnavailable(
             "the code checker's second worker process failed to start (exit status "
-            f"{second_proc.returncode}): {stderr.decode(errors='replace').strip()[-2000:]}"
+            f"{second_proc.returncode}): "
+            f"{inert_lines(stderr.decode(errors='replace').strip()[-2000:])}"
         )
     return main, extra, failure, second
 
@@ -382,9 +404,9 @@ def _run_worker(
     if not started and not timed_out and rc is not None and rc >= 0:
         # The worker died before running any generated code: an installation problem,
         # not the candidate's fault, so it must not pass for a rejection.
-        raise RuntimeError(
+        raise CheckerUnavailable(
             f"the code checker's worker process failed to start (exit status {rc}): "
-            f"{stderr.decode(errors='replace').strip()[-2000:]}\nCheck that "
+            f"{inert_lines(stderr.decode(errors='replace').strip()[-2000:])}\nCheck that "
             f"`{sys.executable} -m lesr_torchrl.codegen._worker` can import numpy and "
             "RestrictedPython."
         )
@@ -409,7 +431,7 @@ def _run_worker(
             (
                 "crash",
                 f"the process running the code crashed with signal {name}"
-                f"{' (' + tail[0][:160] + ')' if tail[0] else ''}. This comes from very "
+                f"{' (' + quoted(tail[0], 160) + ')' if tail[0] else ''}. This comes from very "
                 "deep nesting (thousands of nested map/filter/zip/generator objects or "
                 "deep recursion) or a huge allocation; write flat numpy code.",
             ),
@@ -420,7 +442,7 @@ def _run_worker(
             None,
             (
                 "memory",
-                f"the code exceeded the memory limit of {memory_mb:g} MB ({tail[0][:160]}); "
+                f"the code exceeded the memory limit of {memory_mb:g} MB ({quoted(tail[0], 160)}); "
                 "build only small arrays from the state",
             ),
         )
@@ -430,7 +452,7 @@ def _run_worker(
         (
             "crash",
             f"the process running the code exited with status {rc} without a result"
-            f"{' (' + tail[0][:160] + ')' if tail[0] else ''}; the functions must only "
+            f"{' (' + quoted(tail[0], 160) + ')' if tail[0] else ''}; the functions must only "
             "compute and return.",
         ),
     )

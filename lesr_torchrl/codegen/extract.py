@@ -30,12 +30,17 @@ import bisect
 import builtins
 import re
 
+from lesr_torchrl.codegen._bounds import parse_bounded
 from lesr_torchrl.codegen.policy import REQUIRED_FUNCTIONS
 from lesr_torchrl.codegen.types import CodeRejected
 
 __all__ = ["MAX_ANSWER_CHARS", "extract_code", "extract_code_lines"]
 
 MAX_ANSWER_CHARS = 200_000  # real answers, chain-of-thought included, are under 40 kB
+# Real answers have a few code blocks and a few dozen module-level statements; the
+# merging below compares definitions with each other, so both are bounded.
+MAX_BLOCKS = 200
+MAX_DEFINITIONS = 2_000
 _OPEN_FENCE = re.compile(r"[ \t]*(`{3,}|~{3,})[ \t]*([\w+.-]*)")
 _NON_PYTHON = {"bash", "sh", "shell", "console", "json", "yaml", "toml", "text", "txt", "output"}
 _CODE_START = re.compile(
@@ -118,6 +123,8 @@ def _unfenced_blocks(lines: list[str]) -> list[_Block]:
             end -= 1
         blocks.append(("\n".join(lines[i:end]) + "\n", tuple(range(i + 1, end + 1))))
         i = j
+    if len(blocks) > MAX_BLOCKS:
+        return blocks  # refused by the caller, before any parsing
     return [_shrink_to_parse(b) for b in blocks]
 
 
@@ -140,9 +147,11 @@ def _shrink_to_parse(block: _Block) -> _Block:
 
 
 def _parse(text: str) -> ast.Module | None:
+    # A block too deep to walk counts as not parsing: when it is the likeliest
+    # block, the static check gives its reason (the depth limit) by line.
     try:
-        return ast.parse(text)
-    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return parse_bounded(text)
+    except (SyntaxError, CodeRejected):
         return None
 
 
@@ -287,8 +296,23 @@ def extract_code_lines(answer: str) -> tuple[str, tuple[int, ...]]:
             blocks = [(text, tuple(range(lead + 1, lead + 1 + text.count("\n"))))]
         else:
             blocks = _unfenced_blocks(lines)
+    blocks = [b for b in blocks if b[0].strip()]  # empty blocks hold nothing to check
+    if len(blocks) > MAX_BLOCKS:
+        raise CodeRejected(
+            f"the answer has {len(blocks)} code blocks (limit {MAX_BLOCKS}); answer with "
+            "one ```python block that defines `revise_state(s)` and "
+            "`intrinsic_reward(updated_s)`",
+            "extract",
+        )
     parsed = [(b, _parse(b[0])) for b in blocks]
     good = [(b, t) for b, t in parsed if t is not None]
+    statements = sum(len(t.body) for _, t in good)
+    if statements > MAX_DEFINITIONS:
+        raise CodeRejected(
+            f"the answer's code has {statements} module-level statements (limit "
+            f"{MAX_DEFINITIONS}); define the two functions and a few helpers and constants",
+            "extract",
+        )
     if not any(_defined(t) for _, t in good):
         # Nothing usable parses: hand the likeliest block to the static check, which
         # reports its syntax error by line.
@@ -322,14 +346,16 @@ def extract_code_lines(answer: str) -> tuple[str, tuple[int, ...]]:
                     pool_stmts[name] = stmt
         need = _used_names(primary) - own - set(dir(builtins))
         chosen: list[_Block] = []
+        chosen_set: set[_Block] = set()
         seen: set[str] = set()
         while need:
             name = need.pop()
             if name in seen or name not in pool:
                 continue
             seen.add(name)
-            if pool[name] not in chosen:
+            if pool[name] not in chosen_set:
                 chosen.append(pool[name])
+                chosen_set.add(pool[name])
             need |= _used_names([pool_stmts[name]]) - own - set(dir(builtins))
         body = [_source(block, s) for s in primary]
         # Keep the helpers in answer order (imports first), then the primary block.

@@ -94,27 +94,33 @@ def mutable_default(node: ast.FunctionDef | ast.Lambda) -> ast.AST | None:
 
 def _aliases_of(nodes: list[ast.AST], shared: set[str]) -> dict[str, str]:
     """Local names bound to a module-level value or part of one (``h = _H``),
-    each mapped to the module-level name."""
+    each mapped to the module-level name.
+
+    One pass collects the bindings, a second follows them from the module-level
+    names outward: linear in the function, however long a chain of aliases.
+    """
+    bound_from: dict[str, list[str]] = {}  # root name -> names bound from it, in order
+    for n in nodes:
+        pairs: list[tuple[ast.AST, ast.AST]] = []
+        if isinstance(n, ast.Assign):
+            pairs = [(t, n.value) for t in n.targets]
+        elif isinstance(n, (ast.For, ast.comprehension)):
+            pairs = [(n.target, n.iter)]
+        elif isinstance(n, ast.NamedExpr):
+            pairs = [(n.target, n.value)]
+        for target, value in pairs:
+            root = _alias_root(value)
+            if root is not None:
+                names = [x.id for x in ast.walk(target) if isinstance(x, ast.Name)]
+                bound_from.setdefault(root, []).extend(names)
     aliases: dict[str, str] = {}
-    changed = True
-    while changed:
-        changed = False
-        for n in nodes:
-            pairs: list[tuple[ast.AST, ast.AST]] = []
-            if isinstance(n, ast.Assign):
-                pairs = [(t, n.value) for t in n.targets]
-            elif isinstance(n, (ast.For, ast.comprehension)):
-                pairs = [(n.target, n.iter)]
-            elif isinstance(n, ast.NamedExpr):
-                pairs = [(n.target, n.value)]
-            for target, value in pairs:
-                root = _alias_root(value)
-                if root is None or (root not in shared and root not in aliases):
-                    continue
-                for name in (x.id for x in ast.walk(target) if isinstance(x, ast.Name)):
-                    if name not in aliases and name != root:
-                        aliases[name] = aliases.get(root, root)
-                        changed = True
+    queue = [name for name in sorted(shared) if name in bound_from]
+    while queue:
+        root = queue.pop()
+        for name in bound_from.get(root, ()):
+            if name not in aliases and name != root and name not in shared:
+                aliases[name] = aliases.get(root, root)
+                queue.append(name)
     return aliases
 
 

@@ -162,28 +162,69 @@ _FrozenSet = _frozen_type(
 )
 
 
-def _freeze(value: Any) -> Any:
+MAX_FROZEN_REFERENCES = 1_000_000  # references the freeze of one module may visit
+MAX_FROZEN_DEPTH = 100  # levels of nested containers in a module-level value
+
+
+class _FreezeBudget:
+    """What the freeze of one module may visit: ``[[[0] * 1000] * 1000] * 1000`` is a
+    few bytes of source and a billion references; the same object met again is
+    frozen once (its frozen copy is shared, as the original was)."""
+
+    def __init__(self) -> None:
+        self.left = MAX_FROZEN_REFERENCES
+        self.done: dict[int, Any] = {}
+        self.keep: list[Any] = []  # the originals stay alive, so their ids stay unique
+
+    def spend(self, n: int) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise ValueError(
+                f"the module-level values hold more than {MAX_FROZEN_REFERENCES:,} "
+                "references (nested repetitions such as [[0] * 1000] * 1000); "
+                "module-level constants must be small"
+            )
+
+
+def _freeze(value: Any, budget: _FreezeBudget | None = None, depth: int = 0) -> Any:
     """A read-only version of a module-level value (containers deeply).
 
     Every route by which a function could change module state (an alias, an ``out``
     argument, a method call, an augmented assignment) then fails at the write itself,
-    so no rule has to foresee the spelling.
+    so no rule has to foresee the spelling. Bounded: at most
+    :data:`MAX_FROZEN_REFERENCES` references visited and :data:`MAX_FROZEN_DEPTH`
+    levels, past which loading fails with a ``ValueError``.
     """
+    budget = budget if budget is not None else _FreezeBudget()
     kind = type(value)
+    if kind not in (list, tuple, dict, set, np.ndarray):
+        return value
+    if id(value) in budget.done:
+        return budget.done[id(value)]
+    if depth > MAX_FROZEN_DEPTH:
+        raise ValueError(
+            f"a module-level value nests containers more than {MAX_FROZEN_DEPTH} levels "
+            "deep; module-level constants must be flat"
+        )
+    size = value.size if kind is np.ndarray and value.dtype == object else 0
+    budget.spend(1 + (size if kind is np.ndarray else len(value)))
+    frozen: Any = value
     if kind is list:
-        return _FrozenList(_freeze(v) for v in value)
-    if kind is tuple:
-        return tuple(_freeze(v) for v in value)
-    if kind is dict:
-        return _FrozenDict((k, _freeze(v)) for k, v in value.items())
-    if kind is set:
-        return _FrozenSet(value)  # elements of a set are hashable, hence immutable
-    if kind is np.ndarray:
+        frozen = _FrozenList(_freeze(v, budget, depth + 1) for v in value)
+    elif kind is tuple:
+        frozen = tuple(_freeze(v, budget, depth + 1) for v in value)
+    elif kind is dict:
+        frozen = _FrozenDict((k, _freeze(v, budget, depth + 1)) for k, v in value.items())
+    elif kind is set:
+        frozen = _FrozenSet(value)  # elements of a set are hashable, hence immutable
+    else:
         if value.dtype == object:
             for index, item in np.ndenumerate(value):
-                value[index] = _freeze(item)
+                value[index] = _freeze(item, budget, depth + 1)
         value.flags.writeable = False
-    return value
+    budget.done[id(value)] = frozen
+    budget.keep.append(value)
+    return frozen
 
 
 _EXACT_ATTRS: dict[type, frozenset[str]] = {
@@ -365,8 +406,9 @@ def exec_module(code: str) -> dict[str, Any]:
     # A copied context: numpy settings the code changes (``np.errstate`` left open in
     # a suspended generator) stay in it instead of leaking into this process.
     contextvars.copy_context().run(exec, compiled, namespace)
-    for name in set(namespace) - base:
-        namespace[name] = _freeze(namespace[name])
+    budget = _FreezeBudget()  # one budget for the whole module
+    for name in sorted(set(namespace) - base):
+        namespace[name] = _freeze(namespace[name], budget)
     return namespace
 
 

@@ -47,7 +47,10 @@ from __future__ import annotations
 
 import ast
 import difflib
+import re
 
+from lesr_torchrl._inert import inert
+from lesr_torchrl.codegen._bounds import parse_bounded
 from lesr_torchrl.codegen.compiler import compile_module
 from lesr_torchrl.codegen.policy import (
     ALLOWED_MODULES,
@@ -118,13 +121,23 @@ _INSPECT_ATTRS = frozenset(
 _FORMAT_ATTRS = frozenset(["format", "format_map"])
 
 
+# Raw characters no source needs: C0/C1 controls but tab, newline, carriage return
+# and form feed; bidi overrides and isolates (Trojan Source); separators; surrogates.
+_UNSAFE_SOURCE = re.compile(
+    "[\x01-\x08\x0b\x0e-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028\u2029"
+    "\u202a-\u202e\u2066-\u2069\ud800-\udfff]"
+)
+
+
+def _unsafe_character(code: str) -> int | None:
+    m = _UNSAFE_SOURCE.search(code)
+    return None if m is None else m.start()
+
+
 def _quote(lines: list[str], lineno: int | None) -> str:
     if lineno is None or not 1 <= lineno <= len(lines):
         return ""
-    text = lines[lineno - 1].strip()
-    if len(text) > 80:
-        text = text[:77] + "..."
-    return f" (`{text}`)"
+    return f" (`{inert(lines[lineno - 1].strip(), 80)}`)"
 
 
 class _Checker:
@@ -161,8 +174,19 @@ class _Checker:
                 "static",
                 lineno,
             )
+        unsafe = _unsafe_character(self.code)
+        if unsafe is not None:
+            lineno = self.code.count("\n", 0, unsafe) + 1
+            raise CodeRejected(
+                f"line {self.label(lineno)}: the code contains the character "
+                f"{inert(self.code[unsafe])} (a control, bidi-override or surrogate "
+                "character, which can hide what the code does when shown); write plain "
+                "text, and escapes such as '\\n' inside strings",
+                "static",
+                lineno,
+            )
         try:
-            tree = ast.parse(self.code, filename="<generated>")
+            tree = parse_bounded(self.code, label=self.label)
         except SyntaxError as err:
             lineno = err.lineno
             raise CodeRejected(
@@ -170,12 +194,6 @@ class _Checker:
                 f"{err.msg}. Return one complete, valid Python module.",
                 "static",
                 lineno,
-            ) from None
-        except (RecursionError, MemoryError, ValueError) as err:
-            raise CodeRejected(
-                f"the code cannot be parsed ({type(err).__name__}: it is too deeply "
-                "nested or contains invalid characters); write flat, simple expressions",
-                "static",
             ) from None
         self.module_names = self._module_bindings(tree)
         self.bound = self._all_bindings(tree)
