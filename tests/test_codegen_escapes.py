@@ -616,7 +616,12 @@ ESCAPES = _DUNDER + _NAMES + _NUMPY + _ARRAY_ATTRS + _IMPORTS + _STATE + _LOAD_T
 @pytest.mark.parametrize(("code", "static", "error", "fragment"), ESCAPES)
 def test_static_check_refuses(code, static, error, fragment):
     if static is None:
-        static_check(code + _OK_TAIL)  # only the loader knows the object's type
+        # Only the loader knows the object's type; the static check refuses the name
+        # only when no object generated code can reach grants it.
+        try:
+            static_check(code + _OK_TAIL)
+        except CodeRejected as err:
+            assert "is not available on any object generated code can use" in err.reason
         return
     with pytest.raises(CodeRejected) as err:
         static_check(code + _OK_TAIL)

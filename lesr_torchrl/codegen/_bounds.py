@@ -1,6 +1,8 @@
 """Bounds that keep the checker itself from crashing or stalling on its input.
 
-Parsing is the one step that must read arbitrary text: :func:`parse_bounded` turns
+Parsing is the one step that must read arbitrary text: :func:`parse_bounded` refuses
+raw control, bidi-override and surrogate characters (no source needs them; they can
+make shown code differ from what runs), turns
 ``ast.parse``'s own failures on deep or huge input (``RecursionError``,
 ``MemoryError``, ``ValueError``) into a :class:`~lesr_torchrl.codegen.types.CodeRejected`,
 and measures the tree's nesting depth with an explicit stack (no recursion), refusing
@@ -16,13 +18,21 @@ branch, statement, expression).
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Callable
 
+from lesr_torchrl._inert import inert
 from lesr_torchrl.codegen.types import CodeRejected
 
 __all__ = ["MAX_NESTING", "nesting_depth", "parse_bounded"]
 
 MAX_NESTING = 100  # AST levels: a 100-term sum, 100 nested calls or brackets
+# Raw characters no source needs: C0/C1 controls but tab, newline, carriage return
+# and form feed; bidi overrides and isolates (Trojan Source); separators; surrogates.
+_UNSAFE_SOURCE = re.compile(
+    "[\x01-\x08\x0b\x0e-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028\u2029"
+    "\u202a-\u202e\u2066-\u2069\ud800-\udfff]"
+)
 
 _TOO_DEEP = (
     "the code is nested {what} (a chain of {hint}); write flat, simple expressions: "
@@ -85,6 +95,17 @@ def parse_bounded(
         ...     print(err.reason.split(" (")[0])
         line 1: the code is nested more than 100 levels deep
     """
+    unsafe = _UNSAFE_SOURCE.search(code)
+    if unsafe is not None:
+        lineno = code.count("\n", 0, unsafe.start()) + 1
+        raise CodeRejected(
+            f"line {label(lineno) if label else lineno}: the code contains the character "
+            f"{inert(unsafe.group())} (a control, bidi-override or surrogate character, "
+            "which can hide what the code does when shown); write plain text, and "
+            "escapes such as '\\n' inside strings",
+            "static",
+            lineno,
+        )
     try:
         tree = ast.parse(code, filename=filename)
     except SyntaxError:

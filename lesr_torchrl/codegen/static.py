@@ -21,8 +21,9 @@ the reason goes back to the LLM verbatim. What is refused:
   ``np.ndarray(...)`` (raw memory; ``isinstance(x, np.ndarray)`` is fine);
 * a module used as a value (``xp = np``, ``[np][0]``, ``f(np.linalg)``): a module
   may only appear as ``np.name``, so every route to its attributes is checked here.
-  Attributes of other objects (``s.tofile``) are left to the restricted loader,
-  which knows the object's type;
+  Attributes of other objects are left to the restricted loader, which knows the
+  object's type, unless no object generated code can reach grants the name
+  (``s.tofile``, ``s.ctypes``: refused here, so a ``try`` cannot hide the refusal);
 * ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
   function writing into or calling a mutating method on a module-level variable or
   a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
@@ -47,7 +48,6 @@ from __future__ import annotations
 
 import ast
 import difflib
-import re
 
 from lesr_torchrl._inert import inert
 from lesr_torchrl.codegen._bounds import parse_bounded
@@ -121,17 +121,19 @@ _INSPECT_ATTRS = frozenset(
 _FORMAT_ATTRS = frozenset(["format", "format_map"])
 
 
-# Raw characters no source needs: C0/C1 controls but tab, newline, carriage return
-# and form feed; bidi overrides and isolates (Trojan Source); separators; surrogates.
-_UNSAFE_SOURCE = re.compile(
-    "[\x01-\x08\x0b\x0e-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028\u2029"
-    "\u202a-\u202e\u2066-\u2069\ud800-\udfff]"
-)
+_GRANTED: list[frozenset[str]] = []
 
 
-def _unsafe_character(code: str) -> int | None:
-    m = _UNSAFE_SOURCE.search(code)
-    return None if m is None else m.start()
+def _granted_attributes() -> frozenset[str]:
+    """Every attribute name the restricted loader hands out on some object."""
+    if not _GRANTED:
+        from lesr_torchrl.codegen.sandbox import ATTRIBUTE_ALLOWED  # imports this module
+
+        names = set().union(*ATTRIBUTE_ALLOWED.values())
+        for module in ALLOWED_MODULES:
+            names |= allowed_names(module)
+        _GRANTED.append(frozenset(names | {"linalg", "fft"}))
+    return _GRANTED[0]
 
 
 def _quote(lines: list[str], lineno: int | None) -> str:
@@ -174,17 +176,6 @@ class _Checker:
                 "static",
                 lineno,
             )
-        unsafe = _unsafe_character(self.code)
-        if unsafe is not None:
-            lineno = self.code.count("\n", 0, unsafe) + 1
-            raise CodeRejected(
-                f"line {self.label(lineno)}: the code contains the character "
-                f"{inert(self.code[unsafe])} (a control, bidi-override or surrogate "
-                "character, which can hide what the code does when shown); write plain "
-                "text, and escapes such as '\\n' inside strings",
-                "static",
-                lineno,
-            )
         try:
             tree = parse_bounded(self.code, label=self.label)
         except SyntaxError as err:
@@ -209,8 +200,18 @@ class _Checker:
             if is_dunder_all(s)
         }
         self._top_level(tree)
+        self.ungranted: list[ast.Attribute] = []
         for node in ast.walk(tree):
             self._node(node)
+        if self.ungranted:
+            # No object generated code can reach grants it (the loader would refuse it
+            # on every type), so refuse it here, where a swallowed error cannot hide it.
+            node = self.ungranted[0]
+            raise self.reject(
+                node,
+                f"attribute `{node.attr}` is not available on any object generated code "
+                "can use (no file, memory or interpreter access); write plain numerical code",
+            )
         self._functions(tree)
         module_vars = self.module_names - self.numpy_aliases - self.math_aliases
         problem = state_problem(tree, module_vars, lambda n: self._module_of(n) == "numpy")
@@ -465,13 +466,15 @@ class _Checker:
                 f"assigning or deleting an attribute (`.{attr}`) is not allowed: "
                 f"attributes stored on functions or objects keep state. {STATE_HINT}",
             )
-        # Attributes of other objects (`s.tofile`, `s.ctypes`) are refused by the
-        # restricted loader, which knows the object's type; here only modules are known.
+        # Attributes of other objects (`s.tolist`, `s.shape`) are judged by the restricted
+        # loader, which knows the object's type; here only names no type grants.
         module = self._module_of(node.value)
         if module is not None:
             self._module_attribute(node, module, attr)
             if self._module_of(node) is not None and id(node) not in self.attribute_bases:
                 self._module_as_value(node, ast.unparse(node))
+        elif attr not in _granted_attributes():
+            self.ungranted.append(node)  # refused after the walk: module reasons first
 
     def _module_as_value(self, node: ast.AST, spelled: str) -> None:
         raise self.reject(
