@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from lesr_torchrl._inert import inert_lines
 from lesr_torchrl.codegen.types import CheckedCode
 from lesr_torchrl.executors import TaskFailure
 from lesr_torchrl.results import CandidateResult
@@ -148,7 +149,7 @@ def run_candidate(
             algo=str(config_fields.get("algo", "")),
             seed=int(config_fields.get("seed", 0) or 0),
             status="failed",
-            error=traceback.format_exc(),
+            error=inert_lines(traceback.format_exc()),  # may quote candidate text
         )
 
 
@@ -238,7 +239,7 @@ def failure_result(
         algo=str(config.get("algo", "")),
         seed=int(config.get("seed", 0) or 0),
         status="timeout" if failure.kind in ("timeout", "hung") else "failed",
-        error=failure.error,
+        error=inert_lines(failure.error),
         eval_curve=curve,
         steps=curve[-1][0] if curve else 0,
         config=dict(config),

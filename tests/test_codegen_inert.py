@@ -207,3 +207,18 @@ def test_lesr_check_prints_inert_text_on_any_terminal_encoding(tmp_path, encodin
     assert lines[0].startswith("rejected")
     assert not any(line.lstrip().startswith("accepted") for line in lines)
     assert "Traceback" not in proc.stderr.decode(errors="replace")
+
+
+def test_training_errors_and_the_train_command_lines_are_inert():
+    from lesr_torchrl.commands.train import _one_line
+    from lesr_torchrl.executors import TaskFailure
+    from lesr_torchrl.jobs import failure_result
+
+    line = _one_line("seed 0 failed: \x1b[2J\x1b]0;t\x07\n accepted\ud800")
+    _safe(line)
+    r = failure_result(
+        TaskFailure("raised", "Traceback:\n  ValueError: \x1b]52;c;x\x07"), TASK, {}, []
+    )
+    assert r.error.splitlines()[0] == "Traceback:"
+    for row in r.error.splitlines():
+        _safe(row)
