@@ -440,7 +440,12 @@ def _syntax_error(code: str, rng: random.Random) -> str | None:
             return None
         i = rng.choice(candidates)
         rows[i] = rows[i].replace("(", "((", 1)
-    return "\n".join(rows)
+    broken = "\n".join(rows)
+    try:
+        ast.parse(broken)
+    except SyntaxError:
+        return broken
+    return None  # the edit landed in a string or a comment
 
 
 def _slow(code: str, rng: random.Random) -> str | None:

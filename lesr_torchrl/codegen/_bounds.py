@@ -19,14 +19,20 @@ from __future__ import annotations
 
 import ast
 import re
+import threading
 from collections.abc import Callable
 
 from lesr_torchrl._inert import inert
 from lesr_torchrl.codegen.types import CodeRejected
 
-__all__ = ["MAX_NESTING", "nesting_depth", "parse_bounded"]
+__all__ = ["AST_LOCK", "MAX_NESTING", "nesting_depth", "parse_bounded"]
 
 MAX_NESTING = 100  # AST levels: a 100-term sum, 100 nested calls or brackets
+# CPython 3.11 keeps the AST converter's recursion counter per interpreter, not per
+# thread: two threads parsing or compiling at once can fail with "SystemError: AST
+# constructor recursion depth mismatch". Checks run in helper threads and may run
+# concurrently, so the checker parses and compiles under this lock.
+AST_LOCK = threading.Lock()
 # Raw characters no source needs: C0/C1 controls but tab, newline, carriage return
 # and form feed; bidi overrides and isolates (Trojan Source); separators; surrogates.
 _UNSAFE_SOURCE = re.compile(
@@ -107,7 +113,8 @@ def parse_bounded(
             lineno,
         )
     try:
-        tree = ast.parse(code, filename=filename)
+        with AST_LOCK:
+            tree = ast.parse(code, filename=filename)
     except SyntaxError:
         raise
     except (RecursionError, MemoryError) as err:

@@ -25,6 +25,7 @@ from RestrictedPython import compile_restricted_exec
 from RestrictedPython.transformer import RestrictingNodeTransformer
 
 from lesr_torchrl._inert import inert
+from lesr_torchrl.codegen._bounds import AST_LOCK
 from lesr_torchrl.codegen.policy import (
     BUILTIN_NAMES,
     GENERATED_FILENAME,
@@ -339,7 +340,8 @@ def compile_module(code: str, *, line_map: tuple[int, ...] | None = None) -> Any
         '<generated>'
     """
     try:
-        result = compile_restricted_exec(code, filename=GENERATED_FILENAME, policy=_Policy)
+        with AST_LOCK:  # parses and compiles: one thread at a time (see _bounds)
+            result = compile_restricted_exec(code, filename=GENERATED_FILENAME, policy=_Policy)
     except (RecursionError, MemoryError, ValueError) as err:
         raise CodeRejected(
             f"the code is too deeply nested to compile ({type(err).__name__}); "
