@@ -272,3 +272,22 @@ def test_run_stage_passes_rejections_and_interrupts_through():
 
     with pytest.raises(KeyboardInterrupt):
         run_stage("static", 1.0, interrupt)
+
+
+# -- a refusal no try/except can hide (found by the fuzzer) --------------------------
+
+
+@pytest.mark.parametrize("attr", ["tofile", "dump", "ctypes", "data", "base", "setflags"])
+def test_an_attribute_no_object_grants_is_refused_statically(attr):
+    body = f"    try:\n        s.{attr}\n    except Exception:\n        pass\n    return s\n"
+    code = PAIR.replace("def revise_state(s):\n", "def revise_state(s):\n" + body, 1)
+    with pytest.raises(CodeRejected) as err:
+        static_check(code)
+    assert f"attribute `{attr}` is not available on any object" in err.value.reason
+
+
+def test_near_miss_granted_attributes_inside_try_accepted():
+    body = "    try:\n        n = s.shape[0] + s.ndim\n    except Exception:\n        n = 0\n"
+    code = PAIR.replace("def revise_state(s):\n", "def revise_state(s):\n" + body, 1)
+    v = check_code(code, TASK)
+    assert v.accepted, v.reason
