@@ -21,6 +21,8 @@ import resource
 import sys
 from typing import Any
 
+from lesr_torchrl._inert import quoted
+
 __all__ = ["main", "outputs"]
 
 
@@ -77,7 +79,7 @@ def outputs(request: dict[str, Any]) -> dict[str, Any]:
             f, g = ns["revise_state"], ns["intrinsic_reward"]
             digests.append(digest(pair_outputs(f, g, states, int(request["source_dim"]))))
     except BaseException as err:  # any failure here is a difference from the main run
-        return {"phase": "outputs", "error": f"{type(err).__name__}: {str(err)[:200]}"}
+        return {"phase": "outputs", "error": f"{type(err).__name__}: {quoted(str(err))}"}
     if len(set(digests)) > 1:  # the parent names the cause
         return {"phase": "outputs", "layout": True}
     return {"phase": "outputs", "digest": digests[0]}
@@ -149,7 +151,7 @@ def main() -> int:
                 "phase": "main",
                 "ok": False,
                 "stage": "validate",
-                "reason": f"the code raised {type(err).__name__}: {str(err)[:200]}",
+                "reason": f"the code raised {type(err).__name__}: {quoted(str(err))}",
             }
         )
     out.flush()

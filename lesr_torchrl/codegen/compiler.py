@@ -24,6 +24,8 @@ from typing import Any
 from RestrictedPython import compile_restricted_exec
 from RestrictedPython.transformer import RestrictingNodeTransformer
 
+from lesr_torchrl._inert import inert
+from lesr_torchrl.codegen._bounds import AST_LOCK
 from lesr_torchrl.codegen.policy import (
     BUILTIN_NAMES,
     GENERATED_FILENAME,
@@ -343,7 +345,8 @@ def compile_module(code: str, *, line_map: tuple[int, ...] | None = None) -> Any
         '<generated>'
     """
     try:
-        result = compile_restricted_exec(code, filename=GENERATED_FILENAME, policy=_Policy)
+        with AST_LOCK:  # parses and compiles: one thread at a time (see _bounds)
+            result = compile_restricted_exec(code, filename=GENERATED_FILENAME, policy=_Policy)
     except (RecursionError, MemoryError, ValueError) as err:
         raise CodeRejected(
             f"the code is too deeply nested to compile ({type(err).__name__}); "
@@ -358,7 +361,7 @@ def compile_module(code: str, *, line_map: tuple[int, ...] | None = None) -> Any
         where = ""
         if lineno is not None and 1 <= lineno <= len(lines):
             shown = answer_line(line_map, lineno)
-            where = f"line {shown} (`{lines[lineno - 1].strip()[:80]}`): "
+            where = f"line {shown} (`{inert(lines[lineno - 1].strip(), 80)}`): "
         raise CodeRejected(
             f"{where}{message.rstrip('.')}; only plain numerical code is allowed",
             "static",

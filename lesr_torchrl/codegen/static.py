@@ -21,8 +21,9 @@ the reason goes back to the LLM verbatim. What is refused:
   ``np.ndarray(...)`` (raw memory; ``isinstance(x, np.ndarray)`` is fine);
 * a module used as a value (``xp = np``, ``[np][0]``, ``f(np.linalg)``): a module
   may only appear as ``np.name``, so every route to its attributes is checked here.
-  Attributes of other objects (``s.tofile``) are left to the restricted loader,
-  which knows the object's type;
+  Attributes of other objects are left to the restricted loader, which knows the
+  object's type, unless no object generated code can reach grants the name
+  (``s.tofile``, ``s.ctypes``: refused here, so a ``try`` cannot hide the refusal);
 * ``global``/``nonlocal``, attribute assignment (``revise_state.prev = s``), a
   function writing into or calling a mutating method on a module-level variable or
   a local alias of one (``h = _H; h.append(s)``), or passing one as a ufunc's
@@ -50,6 +51,8 @@ from __future__ import annotations
 import ast
 import difflib
 
+from lesr_torchrl._inert import inert
+from lesr_torchrl.codegen._bounds import parse_bounded
 from lesr_torchrl.codegen.callbacks import callback_problem
 from lesr_torchrl.codegen.compiler import compile_module
 from lesr_torchrl.codegen.policy import (
@@ -125,13 +128,25 @@ _GENERATOR_WHY = (
 )
 
 
+_GRANTED: list[frozenset[str]] = []
+
+
+def _granted_attributes() -> frozenset[str]:
+    """Every attribute name the restricted loader hands out on some object."""
+    if not _GRANTED:
+        from lesr_torchrl.codegen.sandbox import ATTRIBUTE_ALLOWED  # imports this module
+
+        names = set().union(*ATTRIBUTE_ALLOWED.values())
+        for module in ALLOWED_MODULES:
+            names |= allowed_names(module)
+        _GRANTED.append(frozenset(names | {"linalg", "fft"}))
+    return _GRANTED[0]
+
+
 def _quote(lines: list[str], lineno: int | None) -> str:
     if lineno is None or not 1 <= lineno <= len(lines):
         return ""
-    text = lines[lineno - 1].strip()
-    if len(text) > 80:
-        text = text[:77] + "..."
-    return f" (`{text}`)"
+    return f" (`{inert(lines[lineno - 1].strip(), 80)}`)"
 
 
 class _Checker:
@@ -169,7 +184,7 @@ class _Checker:
                 lineno,
             )
         try:
-            tree = ast.parse(self.code, filename="<generated>")
+            tree = parse_bounded(self.code, label=self.label)
         except SyntaxError as err:
             lineno = err.lineno
             raise CodeRejected(
@@ -177,12 +192,6 @@ class _Checker:
                 f"{err.msg}. Return one complete, valid Python module.",
                 "static",
                 lineno,
-            ) from None
-        except (RecursionError, MemoryError, ValueError) as err:
-            raise CodeRejected(
-                f"the code cannot be parsed ({type(err).__name__}: it is too deeply "
-                "nested or contains invalid characters); write flat, simple expressions",
-                "static",
             ) from None
         self.module_names = self._module_bindings(tree)
         self.bound = self._all_bindings(tree)
@@ -198,8 +207,18 @@ class _Checker:
             if is_dunder_all(s)
         }
         self._top_level(tree)
+        self.ungranted: list[ast.Attribute] = []
         for node in ast.walk(tree):
             self._node(node)
+        if self.ungranted:
+            # No object generated code can reach grants it (the loader would refuse it
+            # on every type), so refuse it here, where a swallowed error cannot hide it.
+            node = self.ungranted[0]
+            raise self.reject(
+                node,
+                f"attribute `{node.attr}` is not available on any object generated code "
+                "can use (no file, memory or interpreter access); write plain numerical code",
+            )
         self._functions(tree)
         module_vars = self.module_names - self.numpy_aliases - self.math_aliases
         problem = state_problem(tree, module_vars, lambda n: self._module_of(n) == "numpy")
@@ -459,13 +478,15 @@ class _Checker:
                 f"assigning or deleting an attribute (`.{attr}`) is not allowed: "
                 f"attributes stored on functions or objects keep state. {STATE_HINT}",
             )
-        # Attributes of other objects (`s.tofile`, `s.ctypes`) are refused by the
-        # restricted loader, which knows the object's type; here only modules are known.
+        # Attributes of other objects (`s.tolist`, `s.shape`) are judged by the restricted
+        # loader, which knows the object's type; here only names no type grants.
         module = self._module_of(node.value)
         if module is not None:
             self._module_attribute(node, module, attr)
             if self._module_of(node) is not None and id(node) not in self.attribute_bases:
                 self._module_as_value(node, ast.unparse(node))
+        elif attr not in _granted_attributes():
+            self.ungranted.append(node)  # refused after the walk: module reasons first
 
     def _module_as_value(self, node: ast.AST, spelled: str) -> None:
         raise self.reject(
