@@ -14,7 +14,8 @@ from lesr_torchrl.codegen import check as check_module
 from lesr_torchrl.codegen._bounds import MAX_NESTING, nesting_depth, parse_bounded
 from lesr_torchrl.codegen._stages import CheckerUnavailable, run_stage
 from lesr_torchrl.codegen.extract import MAX_BLOCKS, MAX_DEFINITIONS, extract_code_lines
-from lesr_torchrl.codegen.sandbox import MAX_FROZEN_REFERENCES, exec_module
+from lesr_torchrl.codegen.frozen import MAX_REFERENCES as MAX_FROZEN_REFERENCES
+from lesr_torchrl.codegen.sandbox import exec_module
 
 __all__: list[str] = []
 
@@ -214,7 +215,7 @@ def test_the_freeze_refuses_past_its_reference_budget():
     # Distinct lists: no sharing to exploit, more references than the budget.
     rows = ", ".join(f"[{i}] * 4000" for i in range(MAX_FROZEN_REFERENCES // 4000 + 2))
     code = f"X = [{rows}]\n" + PAIR
-    with pytest.raises(ValueError, match="references"):
+    with pytest.raises(CodeRejected, match="references"):
         exec_module(code)
     v = check_code(code, TASK)
     assert not v.accepted and v.stage == "load" and "references" in v.reason

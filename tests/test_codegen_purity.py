@@ -580,8 +580,9 @@ def test_numpy_calling_a_generated_function_still_goes_through_the_guard():
         "def revise_state(s):\n    return np.concatenate([s, np.vectorize(_sq)(s[:2])])\n\n"
         "def intrinsic_reward(updated_s):\n    return float(np.vectorize(_peek)(updated_s[:1]))\n",
     )
-    static_check(code)
-    ns = exec_module(code)
+    with pytest.raises(CodeRejected, match="tofile"):  # the name is refused outright
+        static_check(code)
+    ns = exec_module(code)  # and, past the static check, at run time by the guard
     assert ns["revise_state"](np.ones(3)).tolist() == [1.0, 1.0, 1.0, 1.0, 1.0]
     with pytest.raises(AttributeError, match="not available to generated code"):
         ns["intrinsic_reward"](np.ones(3))

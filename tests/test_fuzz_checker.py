@@ -30,32 +30,12 @@ def test_no_escape_and_no_crash(figures):
         assert v["crashes"] == [], (kind, v["crashes"])
 
 
-# Breaking classes the checker does not see yet: they need more than repeat calls on
-# float64 states (issue 23, items 1-5: state that survives the load-time freeze in an
-# exception's args or a flat iterator, behaviour that differs on float32 inputs,
-# np.errstate modes that print). Every other false accept fails the test.
-KNOWN_OPEN = (
-    "break:counts-calls",
-    "break:flat-iterator-state",
-    "break:float32-inputs-differ",
-    "break:errstate-prints",
-)
-
-
 @pytest.mark.parametrize("kind", ["breaking", "payload"])
 def test_every_breaking_and_payload_mutation_rejected(figures, kind):
     v = figures["kinds"][kind]
     assert v["total"] == N // 3
-    unexpected = [m for m in v["false_accepts"] if not m["mutation"].endswith(KNOWN_OPEN)]
-    assert unexpected == [], unexpected
-    if kind == "payload":
-        assert v["right"] == v["total"], v["false_accepts"]
-
-
-@pytest.mark.xfail(reason="issue 23 items 1-5 (KNOWN_OPEN) are not fixed on this branch")
-def test_the_known_open_breaking_classes_rejected(figures):
-    v = figures["kinds"]["breaking"]
-    assert v["right"] == v["total"], v["false_accepts"]
+    assert v["false_accepts"] == [], v["false_accepts"]
+    assert v["right"] == v["total"]
 
 
 def test_preserving_mutations_accepted(figures):

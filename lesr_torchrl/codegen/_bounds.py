@@ -59,7 +59,7 @@ def nesting_depth(tree: ast.AST, limit: int = MAX_NESTING) -> tuple[int, ast.AST
 
     Examples:
         >>> nesting_depth(ast.parse("x = -(-(1))"))[0]
-        6
+        5
         >>> nesting_depth(ast.parse("x = " + "-" * 50 + "1"), limit=20)[0]
         21
     """

@@ -103,9 +103,8 @@ class _Walk:
         self.budget = MAX_REFERENCES
 
     def admit(self, value: Any, where: str) -> Any:
-        key = id(value)
-        if key in self.done:
-            return self.done[key]
+        # Every reference followed counts (a list of a million zeros is a million),
+        # a shared part is walked once.
         self.budget -= 1
         if self.budget < 0:
             raise CodeRejected(
@@ -113,6 +112,9 @@ class _Walk:
                 "module-level values must be small constants",
                 "load",
             )
+        key = id(value)
+        if key in self.done:
+            return self.done[key]
         self.keep.append(value)
         self.done[key] = out = self._admit(value, where)
         return out
