@@ -497,8 +497,9 @@ BREAKING: dict[str, Mutator] = {
     "module-history": lambda c, r: (
         "_HISTORY = []\n" + (_insert_in_body(c, "revise_state", ["_HISTORY.append(1.0)"]) or "")
     ),
-    # Classes that need more than repeat calls on float64 states to see (issue 23,
-    # items 1-5: state the freeze misses, float32 inputs, casts, numpy's C side channels).
+    # Classes that need more than repeat calls on float64 states to see: state kept
+    # past the load (refused by the closed list of module-level kinds), behaviour on
+    # float32 inputs (the checker's states are training's), numpy's C side channels.
     "counts-calls": lambda c, r: _prelude(
         "_E = ValueError([])",
         _insert_in_body(
