@@ -45,6 +45,25 @@ class TaskFailure:
     retryable: bool = False
 
 
+def _throttled(send: Callable[[dict[str, Any]], None]) -> Callable[[dict[str, Any]], None]:
+    """A worker's ``progress`` callable: ``send(info)`` at most every
+    :data:`_PROGRESS_INTERVAL_S`, except what is never dropped (a final report, an
+    evaluation point, a checkpoint: the driver keeps them as the partial curve and the
+    step a retry goes on from)."""
+    import time
+
+    last = [0.0]
+
+    def progress(info: dict[str, Any]) -> None:
+        now = time.monotonic()
+        urgent = bool(info.get("final")) or "eval" in info or "checkpoint" in info
+        if urgent or now - last[0] >= _PROGRESS_INTERVAL_S:
+            last[0] = now
+            send(dict(info))
+
+    return progress
+
+
 def _set_torch_threads(n: int) -> None:
     """One torch thread per worker: K workers share the cores, oversubscription
     would slow all of them down. Torch reads OMP_NUM_THREADS when first imported;

@@ -48,12 +48,12 @@ from typing import Any
 
 from lesr_torchrl._executing import (
     _KILLED_FROM_OUTSIDE,
-    _PROGRESS_INTERVAL_S,
     ProgressFn,
     TaskFailure,
     _quiet_worker_logs,
     _retry,
     _set_torch_threads,
+    _throttled,
 )
 from lesr_torchrl.ray_executor import RayExecutor
 
@@ -130,18 +130,7 @@ def _worker_main(fn, kwargs, conn, torch_threads: int, with_progress: bool) -> N
     _quiet_worker_logs()
     if with_progress:
         conn.send(("progress", {"event": "running", "pid": os.getpid()}))  # first heartbeat
-        last = [0.0]
-
-        def progress(info: dict[str, Any]) -> None:
-            now = time.monotonic()
-            # A final report and an evaluation point are never dropped: the driver
-            # keeps the points as the partial curve of a worker that dies later.
-            urgent = bool(info.get("final")) or "eval" in info or "checkpoint" in info
-            if urgent or now - last[0] >= _PROGRESS_INTERVAL_S:
-                last[0] = now
-                conn.send(("progress", dict(info)))
-
-        kwargs = dict(kwargs, progress=progress)
+        kwargs = dict(kwargs, progress=_throttled(lambda info: conn.send(("progress", info))))
     from lesr_torchrl.checkpoint import Preempted, stop_on_sigterm
 
     stop_on_sigterm()  # a SIGTERM: a training saves its checkpoint, then we end by it

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from lesr_torchrl._executing import (
-    _PROGRESS_INTERVAL_S,
     ProgressFn,
     TaskFailure,
     _quiet_worker_logs,
     _retry,
     _set_torch_threads,
+    _throttled,
 )
 
 __all__ = ["RayExecutor"]
@@ -36,18 +36,17 @@ def _ray_call(fn, kwargs, torch_threads, queue=None, index=0):
         node = ray.get_runtime_context().get_node_id()
         # the first heartbeat, naming where the call runs
         queue.put_nowait((index, {"event": "running", "pid": os.getpid(), "node": node}))
-        last = [0.0]
+        lost = []
 
-        def progress(info: dict[str, Any]) -> None:
-            now = time.monotonic()
-            urgent = bool(info.get("final")) or "eval" in info or "checkpoint" in info
-            if last[0] is not None and (urgent or now - last[0] >= _PROGRESS_INTERVAL_S):
-                last[0] = now
-                try:
-                    queue.put_nowait((index, dict(info)))
-                except Exception:  # the queue is gone (its driver): train on, unheard
-                    last[0] = None
+        def send(info: dict[str, Any]) -> None:
+            if lost:
+                return
+            try:
+                queue.put_nowait((index, info))
+            except Exception:  # the queue is gone (its driver): train on, unheard
+                lost.append(True)
 
+        progress = _throttled(send)
         kwargs = dict(kwargs, progress=progress)
     return fn(**kwargs)
 
