@@ -11,6 +11,12 @@ over 10 episodes on an env seeded ``seed + 100``. The plain loop is the one of
     python benchmarks/td3_parity.py --seeds 1 --json s1.json; python benchmarks/td3_parity.py --merge s0.json s1.json
     python benchmarks/td3_parity.py --seeds 0 --loops ours --json s0b.json  # rerun one loop;
     python benchmarks/td3_parity.py --merge s0.json s0b.json    # later files override earlier ones
+    python benchmarks/td3_parity.py --precision bf16-mixed --seeds 0 1 2 3 --json bf16.json
+    python benchmarks/td3_parity.py --env Hopper-v5 --steps 100000 --json hopper.json
+
+``--precision bf16-mixed`` runs ours as loop ``ours_bf16`` (TrainConfig.precision); each
+loop of ours is compared with the plain fp32 loop. It is refused in one line where the
+hardware has no native bfloat16 (``lesr_torchrl.devices.check_hardware``).
 """
 
 from __future__ import annotations
@@ -31,19 +37,22 @@ from lesr_torchrl.train import TrainConfig  # noqa: E402
 
 __all__: list[str] = []
 
+# Our loops, by TrainConfig.precision: each is compared with the plain fp32 loop.
+OURS = {"ours": "fp32", "ours_bf16": "bf16-mixed"}
+
 # train()'s score: the mean of the last evaluations (TrainConfig.score_last, 5)
 SCORE_LAST = TrainConfig().score_last
 
 
-def _spread(values: dict[str, list[float]]) -> dict:
-    """Whether ours lands within the plain loop's seed spread on one measure."""
+def _spread(values: dict[str, list[float]], ours: str = "ours") -> dict:
+    """Whether loop ``ours`` lands within the plain loop's seed spread on one measure."""
     lo, hi = min(values["plain"]), max(values["plain"])
-    mean_ours = statistics.fmean(values["ours"])
+    mean_ours = statistics.fmean(values[ours])
     return {
         "plain_range": [lo, hi],
         "ours_mean": mean_ours,
         "ours_mean_within_plain_range": bool(lo <= mean_ours <= hi),
-        "ranges_overlap": bool(min(values["ours"]) <= hi and max(values["ours"]) >= lo),
+        "ranges_overlap": bool(min(values[ours]) <= hi and max(values[ours]) >= lo),
     }
 
 
@@ -59,8 +68,8 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
     defines it (``score``: the mean of the last ``SCORE_LAST`` evaluations, which the
     search ranks by).
     """
-    seeds = sorted(set(runs["plain"]) & set(runs["ours"]))
-    loops = ("plain", "ours")
+    loops = ("plain", *[k for k in OURS if runs.get(k)])
+    seeds = sorted(set.intersection(*(set(runs[k]) for k in loops)))
     curves = {k: [[v for _, v in runs[k][s]["eval_curve"]] for s in seeds] for k in loops}
     measures = {
         "final": {k: [c[-1] for c in curves[k]] for k in loops},
@@ -68,7 +77,8 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
     }
     labels = {"final": "final eval", "score": f"score (mean of last {SCORE_LAST} evals)"}
     print()
-    print(f"HalfCheetah-v5, {meta['steps']} steps ({meta['random_steps']} random), seeds {seeds}:")
+    env = meta.get("env", "HalfCheetah-v5")
+    print(f"{env}, {meta['steps']} steps ({meta['random_steps']} random), seeds {seeds}:")
     rows = []
     for measure, values in measures.items():
         for k, v in values.items():
@@ -82,14 +92,26 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
                 ]
             )
     print(markdown_table(["measure", "loop", "per seed", "mean ± std"], rows))
-    checks = {measure: _spread(values) for measure, values in measures.items()}
-    for measure, c in checks.items():
-        lo, hi = c["plain_range"]
-        print(
-            f"{labels[measure]}: ours mean {c['ours_mean']:.1f} vs plain range "
-            f"[{lo:.1f}, {hi:.1f}]: {'within' if c['ours_mean_within_plain_range'] else 'outside'}"
-            f"; seed ranges {'overlap' if c['ranges_overlap'] else 'disjoint'}"
-        )
+    per_loop = {
+        ours: {measure: _spread(values, ours) for measure, values in measures.items()}
+        for ours in loops[1:]
+    }
+    for ours, loop_checks in per_loop.items():
+        for measure, c in loop_checks.items():
+            lo, hi = c["plain_range"]
+            inside = "within" if c["ours_mean_within_plain_range"] else "outside"
+            print(
+                f"{labels[measure]}: {ours} mean {c['ours_mean']:.1f} vs plain range "
+                f"[{lo:.1f}, {hi:.1f}]: {inside}"
+                f"; seed ranges {'overlap' if c['ranges_overlap'] else 'disjoint'}"
+            )
+    first = loops[1]
+    checks = per_loop[first]
+    extra = {
+        f"checks_{ours}": {"final_eval": c["final"], "score": c["score"]}
+        for ours, c in per_loop.items()
+        if ours != "ours"
+    }
     return {
         **meta,
         "seeds": seeds,
@@ -100,6 +122,7 @@ def _summary(runs: dict[str, dict[int, dict]], meta: dict) -> dict:
         "checks": {"final_eval": checks["final"], "score": checks["score"]},
         "ours_mean_within_plain_range": checks["final"]["ours_mean_within_plain_range"],
         "ranges_overlap": checks["final"]["ranges_overlap"],
+        **extra,
     }
 
 
@@ -107,6 +130,13 @@ def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=None, help="env steps per run (full: 50000)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--env", default="HalfCheetah-v5", help="gymnasium MuJoCo id (both loops)")
+    p.add_argument(
+        "--precision",
+        choices=tuple(OURS.values()),
+        default="fp32",
+        help="ours' TrainConfig.precision (bf16-mixed: loop ours_bf16)",
+    )
     p.add_argument(
         "--loops",
         nargs="+",
@@ -122,7 +152,7 @@ def main(argv=None) -> int:
     )
     args = p.parse_args(argv)
     if args.merge:
-        runs: dict[str, dict[int, dict]] = {"plain": {}, "ours": {}}
+        runs: dict[str, dict[int, dict]] = {"plain": {}, **{k: {} for k in OURS}}
         meta = {}
         for path in args.merge:
             data = json.loads(Path(path).read_text())
@@ -133,30 +163,42 @@ def main(argv=None) -> int:
                 runs[k].update({int(s): v for s, v in data["runs"].get(k, {}).items()})
         write_json(args.json, _summary(runs, meta))
         return 0
+    ours_name = next(k for k, v in OURS.items() if v == args.precision)
+    if args.precision != "fp32" and "ours" in args.loops:
+        from lesr_torchrl.devices import check_hardware
+
+        try:
+            check_hardware("cpu", args.precision)
+        except ValueError as err:
+            p.error(str(err))
     torch.set_num_threads(1)
     if args.quick:
         steps, random_steps, eval_every, episodes = args.steps or 3000, 1000, 1000, 2
     else:
         steps, random_steps, eval_every, episodes = args.steps or 50_000, 25_000, 5000, 10
     meta = {
-        "env": "HalfCheetah-v5",
+        "env": args.env,
         "steps": steps,
         "random_steps": random_steps,
         "eval_every": eval_every,
         "eval_episodes": episodes,
     }
-    runs = {"plain": {}, "ours": {}}
+    runs = {"plain": {}, ours_name: {}}
     for seed in args.seeds:  # interleaved, so that machine load hits both alike
         for name, fn in (("plain", plain_td3), ("ours", ours_td3)):
             if name not in args.loops:
                 continue
+            kwargs = {} if name == "plain" else {"precision": args.precision}
+            name = ours_name if name == "ours" else name
             t0 = time.perf_counter()
             out = fn(
+                args.env,
                 steps=steps,
                 random_steps=random_steps,
                 seed=seed,
                 eval_every=eval_every,
                 eval_episodes=episodes,
+                **kwargs,
             )
             out["wall_s"] = time.perf_counter() - t0
             runs[name][seed] = out
@@ -164,7 +206,8 @@ def main(argv=None) -> int:
             print(f"{name} seed {seed}: eval curve {curve} ({out['wall_s']:.0f} s)", flush=True)
     if len(args.loops) < 2:  # nothing to compare yet: the runs, for a later --merge
         write_json(args.json, {**meta, "runs": _runs_json(runs)})
-        print(f"\n{args.loops[0]} only: merge with the other loop's runs (--merge)")
+        only = ours_name if args.loops[0] == "ours" else "plain"
+        print(f"\n{only} only: merge with the other loop's runs (--merge)")
         return 0
     write_json(args.json, _summary(runs, meta))
     return 0

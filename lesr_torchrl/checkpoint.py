@@ -101,7 +101,7 @@ def stop_on_sigterm() -> None:
 # TrainConfig fields a continued training may change: limits and logging, not training.
 PER_PROCESS = frozenset(
     {"time_limit_s", "memory_limit_mb", "call_limit_s", "num_threads", "raise_errors"}
-    | {"log_dir", "logger", "log_every", "checkpoint_every"}
+    | {"log_dir", "logger", "log_every", "checkpoint_every", "device"}
 )
 
 
@@ -251,13 +251,15 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         if remote is None:
             if not Path(path).is_file():
                 raise FileNotFoundError(f"no checkpoint at {path}")
-            state = torch.load(path, weights_only=True, mmap=True)
+            # on the CPU whatever device wrote it: the learner's load_state_dict copies
+            # into its own device (a checkpoint of a GPU run resumes on a CPU, and back)
+            state = torch.load(path, weights_only=True, mmap=True, map_location="cpu")
         else:
             fs, target = remote
             if not fs.exists(target):
                 raise FileNotFoundError(f"no checkpoint at {path}")
             with fs.open(target, "rb") as f:
-                state = torch.load(f, weights_only=True)
+                state = torch.load(f, weights_only=True, map_location="cpu")
     except FileNotFoundError:
         raise
     except Exception as err:
@@ -310,25 +312,33 @@ def load_buffer_state(buffer: Any, state: dict[str, Any]) -> None:
     buffer.load_state_dict({**state, "_storage": {**storage, "_storage": {}}})
 
 
-def rng_state() -> dict[str, Any]:
-    """The torch, numpy and ``random`` global generators' states, as plain values."""
+def rng_state(device: Any = None) -> dict[str, Any]:
+    """The torch, numpy and ``random`` global generators' states, as plain values, and
+    the generator of ``device`` (a ``torch.device``) when it is a CUDA one."""
     import numpy as np
     import torch
 
     name, keys, pos, has_gauss, cached = np.random.get_state()
-    return {
+    state = {
         "torch": torch.get_rng_state(),
         "numpy": [name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, cached],
         "random": random.getstate(),
     }
+    if device is not None and device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
 
 
-def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore what :func:`rng_state` returned."""
+def set_rng_state(state: dict[str, Any], device: Any = None) -> None:
+    """Restore what :func:`rng_state` returned. A CUDA generator's state is restored on
+    a CUDA ``device``; continued on another device, that device's generator goes on
+    from where it is (the training continues; its random stream is another one)."""
     import numpy as np
     import torch
 
     torch.set_rng_state(state["torch"])
+    if "cuda" in state and device is not None and device.type == "cuda":
+        torch.cuda.set_rng_state(state["cuda"], device)
     name, keys, pos, has_gauss, cached = state["numpy"]
     np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
     version, internal, gauss = state["random"]

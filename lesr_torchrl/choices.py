@@ -25,6 +25,7 @@ __all__ = [
     "LOSSES",
     "METHODS",
     "MODES",
+    "PRECISIONS",
     "CandidateMode",
     "ExecutorName",
     "FinalBudget",
@@ -33,6 +34,7 @@ __all__ = [
     "LossImpl",
     "Method",
     "Mode",
+    "Precision",
 ]
 
 # The LESR chain's modes (transforms): what the policy reads, whether r_i is added.
@@ -47,6 +49,8 @@ FinalBudget = Literal["same", "equal"]
 # TD3's loss implementation.
 LossImpl = Literal["fast", "stock"]
 LoggerName = Literal["csv", "tensorboard", "wandb", "none"]
+# The learner's arithmetic: float32, or bfloat16 matmuls under autocast.
+Precision = Literal["fp32", "bf16-mixed"]
 
 MODES: tuple[str, ...] = get_args(Mode)
 CANDIDATE_MODES: tuple[str, ...] = get_args(CandidateMode)
@@ -56,3 +60,4 @@ EXECUTORS: tuple[str, ...] = get_args(ExecutorName)
 FINAL_BUDGETS: tuple[str, ...] = get_args(FinalBudget)
 LOSSES: tuple[str, ...] = get_args(LossImpl)
 LOGGERS: tuple[str, ...] = get_args(LoggerName)
+PRECISIONS: tuple[str, ...] = get_args(Precision)

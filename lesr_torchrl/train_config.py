@@ -22,10 +22,12 @@ from lesr_torchrl.choices import (
     LOGGERS,
     LOSSES,
     MODES,
+    PRECISIONS,
     LipschitzMode,
     LoggerName,
     LossImpl,
     Mode,
+    Precision,
 )
 from lesr_torchrl.tasks.base import Task
 
@@ -112,6 +114,16 @@ class TrainConfig:
             judged once the function has seen 1000 states. Every replacement is counted
             in the result's ``nonfinite_counts``.
         num_threads: torch threads (1: one worker per core).
+        device: where the learner trains: its networks, losses, target networks,
+            optimizers and the replay buffer's storage (``cpu``, ``cuda``, ``cuda:N``,
+            ``mps``; ``auto``: an accelerator when present, else the CPU). The env and
+            the candidate functions run on the CPU; the policy acts there from a copy
+            of the learner's weights, refreshed once per collector batch (and before
+            each evaluation). A device the machine lacks is refused when training starts.
+        precision: ``fp32``, or ``bf16-mixed``: the networks' matmuls in bfloat16 under
+            ``torch.autocast``, master weights, optimizer state, the TD target and the
+            losses' reductions in float32 (TD3's fast loss; refused on a device without
+            native bfloat16, such as a CPU without AVX512-BF16 or AMX).
         lipschitz_mode: the monitor's mode (``"reward"``, ``"return"`` or ``"spectral"``).
         log_dir: where torchrl's logger writes the curves; ``None``: no logger.
         logger: ``"csv"`` (default), ``"tensorboard"`` or ``"wandb"`` (their packages
@@ -166,6 +178,8 @@ class TrainConfig:
     memory_limit_mb: float | None = None
     max_bad_fraction: float = 0.01
     num_threads: int = 1
+    device: str = "cpu"
+    precision: Precision = "fp32"
     lipschitz_mode: LipschitzMode = "reward"
     log_dir: str | None = None
     logger: LoggerName = "csv"
@@ -180,10 +194,22 @@ class TrainConfig:
             problem = _field_problem(f.name, getattr(self, f.name))
             if problem:
                 raise ValueError(f"TrainConfig.{f.name}={getattr(self, f.name)!r}: {problem}")
+        alg = get_algorithm(self.algo)
         try:
-            get_algorithm(self.algo).check_options(self.algo_options)
+            alg.check_options(self.algo_options)
         except ValueError as err:
             raise ValueError(f"TrainConfig.algo_options: {err}") from None
+        if self.precision not in alg.precisions:
+            raise ValueError(
+                f"TrainConfig.precision={self.precision!r}: algo {self.algo!r} trains in "
+                f"{' or '.join(alg.precisions)} only"
+            )
+        loss = self.algo_options.get("loss", self.loss)
+        if self.precision != "fp32" and loss != "fast":
+            raise ValueError(
+                f"TrainConfig.precision={self.precision!r}: needs loss='fast' (its reductions "
+                "and TD target are kept in float32; the stock module's are not)"
+            )
 
     def resolved(self, task: Task) -> TrainConfig:
         """A copy with every ``None`` default filled in for ``task`` and ``algo``."""
@@ -265,6 +291,8 @@ _FIELD_RULES: dict[str, tuple[str, Any]] = {
     "memory_limit_mb": ("float?", 1.0),
     "max_bad_fraction": ("float", 0.0),
     "num_threads": ("int", 1),
+    "device": ("device", None),
+    "precision": ("choice", PRECISIONS),
     "lipschitz_mode": ("choice", LIPSCHITZ_MODES),
     "log_dir": ("str?", None),
     "logger": ("choice", LOGGERS),
@@ -286,6 +314,10 @@ def _field_problem(name: str, value: Any) -> str:
 
         names = algorithm_names()
         return "" if value in names else f"must be one of {', '.join(names)}"
+    if kind == "device":  # its spelling; the hardware is checked when training starts
+        from lesr_torchrl.devices import device_problem
+
+        return device_problem(value)
     if kind == "dict":
         ok = isinstance(value, dict) and all(isinstance(k, str) for k in value)
         return "" if ok else "must be a mapping of option names to values"

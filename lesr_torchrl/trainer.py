@@ -66,7 +66,7 @@ class _Run:
         self.on_checkpoint = on_checkpoint
         self.env = self.eval_env = self.collector = self.monitor = self.logger = None
         self.buffer = None
-        self.parts = None
+        self.parts = self.acting = None
         self.callers = []  # the candidate functions' callers (bounds, counts)
         self.frames = 0
         self.last_score = float("nan")
@@ -116,6 +116,9 @@ class _Run:
         from lesr_torchrl.objectives import make_learner
 
         self.parts = make_learner(cfg, obs_dim, self.env.action_spec, obs_key=self.key)
+        # The policies the env acts with: the learner's own on the CPU, else a CPU copy
+        # whose weights are refreshed once per batch (ActingPolicy.sync).
+        self.acting = self.parts.acting_policy()
         extra = self.parts.env_transform(self.env.action_spec)
         if extra is not None:
             self.env.append_transform(extra)
@@ -197,7 +200,8 @@ class _Run:
             caller.counts[:] = saved["counts"].numpy()
             caller.clamped[:] = saved["clamped"].numpy()
             caller.states, caller.bad_states = int(saved["states"]), int(saved["bad_states"])
-        set_rng_state(state["rng"])
+        set_rng_state(state["rng"], self.parts.device)
+        self.acting.sync()  # the restored weights, to the policy the env acts with
         if self.on_checkpoint is not None:  # the file on disk is at this step
             self.on_checkpoint(self.start_frames)
 
@@ -239,7 +243,7 @@ class _Run:
             "learner": self.parts.state_dict(),
             "buffer": None if self.buffer is None else buffer_state(self.buffer),
             "monitor": self.monitor.state_dict(),
-            "rng": rng_state(),
+            "rng": rng_state(self.parts.device),
             "run": book,
         }
         save_checkpoint(self.checkpoint, state)
@@ -274,16 +278,15 @@ class _Run:
         fpb = _batch_frames(cfg, start, end)
         collector = _make_collector(
             self.env,
-            self.parts.collect_policy,
+            self.acting.collect,
             fpb,
             max(end - start, 1),
             max(0, cfg.random_steps - start),
         )
         self.collector = collector
         self._monitor(collector)
-        rb = self.buffer = ReplayBuffer(
-            storage=LazyTensorStorage(min(cfg.buffer_size, cfg.steps)), batch_size=cfg.batch_size
-        )
+        storage = LazyTensorStorage(min(cfg.buffer_size, cfg.steps), device=parts.device)
+        rb = self.buffer = ReplayBuffer(storage=storage, batch_size=cfg.batch_size)
         self._restore(rb)
         keys = [self.key, "action"]
         next_keys = [self.key, "reward", "terminated", "done"]
@@ -296,19 +299,24 @@ class _Run:
             rb.extend(batch.select(*keys, *[("next", k) for k in next_keys]))
             self.frames += batch.numel()
             target_updates = max(0, self.frames - cfg.random_steps)
+            first = self.updates + 1
+            losses = []  # the batch's losses, read in one transfer below
             while self.updates < target_updates:
                 self.updates += 1
-                updates = self.updates
-                q, a, actor = parts.learn(sample_fn(), updates)
-                if not math.isfinite(q) or (actor and not math.isfinite(a)):
+                q, a, actor = parts.learn(sample_fn(), self.updates)
+                losses.append((q, a if actor else None))
+                if self.updates % 256 == 0:
+                    self._check_time()
+            for update, (q, a) in enumerate(_host_losses(losses), start=first):
+                if not math.isfinite(q) or (a is not None and not math.isfinite(a)):
                     self.nonfinite_losses += 1
                     # update k runs at env step random_steps + k (one update per step)
-                    step = cfg.random_steps + updates
+                    step = cfg.random_steps + update
+                    a = float("nan") if a is None else a
                     raise _Diverged(step, f"loss (critic {q!r}, actor {a!r})")
                 q_sum += q
                 q_n += 1
-                if updates % 256 == 0:
-                    self._check_time()
+            self.acting.sync()  # the weights the next batch (and an evaluation) acts with
             if self.logger is not None and q_n and self.frames % cfg.log_every < fpb:
                 self.logger.log_scalar("train/critic_loss", q_sum / q_n, step=self.frames)
                 q_sum, q_n = 0.0, 0
@@ -326,9 +334,7 @@ class _Run:
         cfg, parts = self.cfg, self.parts
         start, end = self.start_frames, self.end
         fpb = max(1, min(cfg.batch_size, cfg.steps))
-        collector = _make_collector(
-            self.env, self.parts.collect_policy, fpb, max(end - start, 1), 0
-        )
+        collector = _make_collector(self.env, self.acting.collect, fpb, max(end - start, 1), 0)
         self.collector = collector
         self._monitor(collector)
         self._restore(None)
@@ -336,7 +342,9 @@ class _Run:
         for batch in collector if start < end else ():
             self._episode_stats(batch.reshape(-1))
             self.frames += batch.numel()
-            q, a = parts.learn_batch(batch, lr=parts.batch_lr((self.frames - fpb) / cfg.steps))
+            lr = parts.batch_lr((self.frames - fpb) / cfg.steps)
+            q, a = parts.learn_batch(_to_device(batch, parts.device), lr=lr)
+            self.acting.sync()
             if not math.isfinite(q) or not math.isfinite(a):
                 self.nonfinite_losses += 1
                 raise _Diverged(self.frames, f"loss (critic {q!r}, actor {a!r})")
@@ -385,7 +393,7 @@ class _Run:
 
         cfg = self.cfg
         scores, ext_returns, int_returns = [], [], []
-        policy, env = self.parts.actor, self.eval_env
+        policy, env = self.acting.actor, self.eval_env
         success = self.task.metric == "success"
         # Fujimoto's eval_policy builds a fresh env seeded seed + 100 for every
         # evaluation: each evaluation plays the same start states.
@@ -518,6 +526,27 @@ def _batch_frames(cfg: TrainConfig, start: int = 0, end: int | None = None) -> i
 def _next_eval(every: int, start: int) -> int:
     """The first evaluation step after ``start`` (evaluations every ``every`` steps)."""
     return (start // every + 1) * every if every else 0
+
+
+def _host_losses(losses: list) -> list[tuple[float, float | None]]:
+    """A batch's ``(critic, actor or None)`` losses as floats: the 0-dim tensors among
+    them (a learner's on its device) stacked and read in one transfer."""
+    import torch
+
+    tensors = [v for pair in losses for v in pair if isinstance(v, torch.Tensor)]
+    if not tensors:
+        return [(float(q), None if a is None else float(a)) for q, a in losses]
+    values = iter(torch.stack([t.reshape(()) for t in tensors]).tolist())
+
+    def read(v):
+        return None if v is None else next(values) if isinstance(v, torch.Tensor) else float(v)
+
+    return [(read(q), read(a)) for q, a in losses]
+
+
+def _to_device(batch, device):
+    """``batch`` on the learner's ``device`` (one transfer; itself on the CPU)."""
+    return batch if device.type == "cpu" else batch.to(device, non_blocking=True)
 
 
 def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps: int):

@@ -62,6 +62,9 @@ class Algorithm:
         lr: default Adam learning rate.
         random_steps: default uniform-random steps before learning.
         on_policy: learns from each collected batch (no replay buffer).
+        precisions: the ``TrainConfig.precision`` values its learner implements
+            (``"fp32"``; ``"bf16-mixed"`` where its loss keeps the reductions and targets
+            in float32 under autocast, see :class:`~lesr_torchrl.objectives.Learner`).
     """
 
     name: str
@@ -72,6 +75,7 @@ class Algorithm:
     lr: float = 3e-4
     random_steps: int = 25_000
     on_policy: bool = False
+    precisions: tuple[str, ...] = ("fp32",)
 
     def option_names(self) -> list[str]:
         return [] if self.options is None else [f.name for f in dataclasses.fields(self.options)]
@@ -129,7 +133,7 @@ def register_algorithm(
             loop drives).
         overwrite: replace an algorithm of that name.
         **spec: the other fields of :class:`Algorithm` (``options``, ``batch_size``,
-            ``hidden``, ``lr``, ``random_steps``, ``on_policy``).
+            ``hidden``, ``lr``, ``random_steps``, ``on_policy``, ``precisions``).
 
     Returns:
         The registered :class:`Algorithm`.
@@ -153,6 +157,16 @@ def register_algorithm(
         raise ValueError(f"register_algorithm: unknown field(s) {sorted(unknown)}")
     if "hidden" in spec:
         spec["hidden"] = tuple(spec["hidden"])
+    if "precisions" in spec:
+        from lesr_torchrl.choices import PRECISIONS
+
+        spec["precisions"] = tuple(spec["precisions"])
+        wrong = [p for p in spec["precisions"] if p not in PRECISIONS]
+        if wrong or "fp32" not in spec["precisions"]:
+            raise ValueError(
+                f"register_algorithm: precisions {list(spec['precisions'])} must include "
+                f"'fp32' and be among {', '.join(PRECISIONS)}"
+            )
     alg = Algorithm(name=name, build=build, **spec)
     _REGISTRY[name] = alg
     return alg

@@ -53,4 +53,5 @@ register_algorithm(
     hidden=(256, 256),  # Fujimoto et al. 2018, TD3.py Actor/Critic
     lr=3e-4,  # Fujimoto et al. 2018, TD3.py Adam lr
     random_steps=25_000,  # Fujimoto et al. 2018, main.py --start_timesteps
+    precisions=("fp32", "bf16-mixed"),  # ours: FastTD3Loss under autocast
 )

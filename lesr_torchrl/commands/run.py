@@ -207,6 +207,10 @@ def run(args: argparse.Namespace) -> int:
             run_dir = resume(args.resume, llm=args.llm, llm_options=_llm_options(args) or None)
         else:
             config = config_from_args(args)
+            if config.executor != "ray":  # a cluster's workers have their own devices
+                from lesr_torchrl.devices import check_hardware
+
+                check_hardware(config.device, config.precision)
             run_dir = run_search(config)
     except (ValueError, FileExistsError, FileNotFoundError, KeyError) as err:
         say(f"lesr run: {err.args[0] if isinstance(err, KeyError) and err.args else err}")

@@ -39,6 +39,9 @@ _MEMORY_MB = 8192.0
 _RETRIES = 2
 # The flags of a run's own settings: refused with --resume, which reads them from train.json.
 _FIXED_BY_RESUME = ("task", "code", "seeds", "out", "task_file")
+# The TrainConfig flags --resume accepts: where the learner trains (a checkpoint loads
+# on any device).
+_PER_PROCESS = ("device",)
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -340,6 +343,9 @@ def _plan(console, args: argparse.Namespace):
         except ValueError as err:
             message = _flag_message(str(err).replace("TrainConfig.", "--"))
             return message.replace("--seed ", "--seeds ", 1)
+    problem = _hardware_problem(configs[0])
+    if problem:
+        return problem
     code = None
     if args.code:
         from lesr_torchrl.codegen import check_answer
@@ -381,12 +387,14 @@ def _resume(args: argparse.Namespace):
     from lesr_torchrl.tasks.base import Task
 
     given = [f"--{n.replace('_', '-')}" for n in _FIXED_BY_RESUME if getattr(args, n, None)]
-    given += [f"--{n.replace('_', '-')}" for n in _config_flags_given(args)]
+    given += [
+        f"--{n.replace('_', '-')}" for n in _config_flags_given(args) if n not in _PER_PROCESS
+    ]
     if given:
         return (
             f"--resume continues the run with its own settings; drop {', '.join(given)} "
-            "(only --workers, --candidate-retries, --heartbeat-timeout, --worker-memory-mb "
-            "and --no-progress may change)"
+            "(only --workers, --candidate-retries, --heartbeat-timeout, --worker-memory-mb, "
+            "--device and --no-progress may change)"
         )
     out = Path(args.resume)
     if not (out / rundir.TRAIN_PLAN).is_file():
@@ -413,7 +421,35 @@ def _resume(args: argparse.Namespace):
             setattr(plan, field_name, getattr(args, name))
     for job in plan.jobs:
         job["config"]["memory_limit_mb"] = plan.memory_mb
+        if args.device is not None:  # a checkpoint continues on any device
+            job["config"]["device"] = args.device
+    if args.device is not None:
+        from lesr_torchrl.devices import device_problem
+
+        if device_problem(args.device):
+            return f"--device {args.device!r}: {device_problem(args.device)}"
+    if plan.jobs:
+        config = plan.jobs[0]["config"]
+        problem = _hardware_problem_of(config.get("device", "cpu"), config.get("precision", "fp32"))
+        if problem:
+            return problem
     return out, task, plan, code
+
+
+def _hardware_problem(config) -> str:
+    return _hardware_problem_of(config.device, config.precision)
+
+
+def _hardware_problem_of(device: str, precision: str) -> str:
+    """Why this machine cannot train on ``device`` in ``precision`` ("" when it can),
+    as the flags a person typed."""
+    from lesr_torchrl.devices import check_hardware
+
+    try:
+        check_hardware(device, precision)
+    except ValueError as err:
+        return f"--{err}"  # "device 'cuda': ..." as the flag typed
+    return ""
 
 
 def _recheck(source: str, task):

@@ -39,11 +39,26 @@ class Learner:
         algo: the registered name.
         parts: what the algorithm's builder returned (networks, loss, optimizers).
         on_policy: learns from each collected batch (PPO) instead of a buffer.
+        device: where its tensors are (set by :func:`make_learner`).
+        precision: ``TrainConfig.precision`` (set by :func:`make_learner`).
     """
 
     algo: str
     parts: Any
     on_policy: bool
+
+    # Set by make_learner (class defaults: a learner built by hand is on the CPU in fp32).
+    device = torch.device("cpu")
+    precision = "fp32"
+    _make_copy = None  # () -> the same learner built on the CPU (make_learner)
+
+    def acting_policy(self):
+        """The policies the env acts with (:class:`~lesr_torchrl.objectives.placement.
+        ActingPolicy`): this learner's own on the CPU, a CPU copy refreshed by
+        ``sync()`` when it trains on another device."""
+        from lesr_torchrl.objectives.placement import ActingPolicy
+
+        return ActingPolicy(self, self._make_copy)
 
     @property
     def actor(self) -> Any:
@@ -64,11 +79,12 @@ class Learner:
         """Draws one minibatch from ``rb`` (by default ``rb.sample``)."""
         return rb.sample
 
-    def learn(self, sample: Any, update: int) -> tuple[float, float, bool]:
+    def learn(self, sample: Any, update: int) -> tuple[Any, Any, bool]:
         """Update ``update`` (counted from 1) of an off-policy learner on ``sample``.
 
         Returns:
-            ``(critic_loss, actor_loss, actor_updated)``.
+            ``(critic_loss, actor_loss, actor_updated)``; each loss a float or a 0-dim
+            tensor (left on the device: the loop reads a batch's losses in one transfer).
         """
         raise NotImplementedError(f"{self.algo} learns on policy: use learn_batch")
 
@@ -81,8 +97,9 @@ class Learner:
         share of the run's steps done); ``None``: unchanged."""
         return None
 
-    def _stateful(self) -> dict[str, torch.nn.Module | torch.optim.Optimizer]:
-        """The parts with a state: every module and optimizer, by field name."""
+    def stateful(self) -> dict[str, torch.nn.Module | torch.optim.Optimizer]:
+        """The parts with a state: every module and optimizer, by field name (what
+        :meth:`state_dict` saves and ``TrainConfig.device`` places)."""
         values = {f.name: getattr(self.parts, f.name) for f in dataclasses.fields(self.parts)}
         return {
             name: value
@@ -93,7 +110,7 @@ class Learner:
     def state_dict(self) -> dict[str, Any]:
         """Every network's and optimizer's state (targets, exploration noise, SAC's
         temperature, PPO's state normaliser included), by the parts' field names."""
-        return {name: part.state_dict() for name, part in self._stateful().items()}
+        return {name: part.state_dict() for name, part in self.stateful().items()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output into these parts (in place: the optimizers
@@ -102,7 +119,7 @@ class Learner:
         Raises:
             ValueError: ``state`` is of other parts (another algorithm or network).
         """
-        mine = self._stateful()
+        mine = self.stateful()
         if set(state) != set(mine):
             raise ValueError(
                 f"the saved learner has parts {sorted(state)}, this {self.algo} learner "
@@ -147,9 +164,39 @@ class Learner:
         """A transform the env needs for this algorithm (by default none)."""
         return None
 
+    def configure_precision(self) -> None:
+        """Apply :attr:`precision` to the parts (called by :func:`make_learner`); an
+        algorithm registered with ``precisions=("fp32", "bf16-mixed")`` overrides it."""
+        if self.precision != "fp32":
+            raise ValueError(f"{self.algo} trains in fp32 only, not {self.precision!r}")
 
-def make_learner(config, obs_dim: int, action_spec, *, obs_key: str) -> Learner:
-    """The learner of ``config.algo`` (a resolved TrainConfig), built by its registry entry.
+
+def make_learner(
+    config, obs_dim: int, action_spec, *, obs_key: str, acting_copy: bool | None = None
+) -> Learner:
+    """The learner of ``config.algo`` (a resolved TrainConfig), built by its registry entry
+    on ``config.device`` in ``config.precision``.
+
+    On a device other than the CPU the builder runs under ``torch.device(device)`` with
+    the action spec moved there, so every network, loss buffer, target and optimizer
+    state is created on the device (nothing is moved after the optimizers hold their
+    parameters); a tensor the builder still leaves elsewhere is refused, named. The
+    builder runs a second time on the CPU, with the random generators forked, for the
+    policy the env acts with (:meth:`Learner.acting_policy`).
+
+    Args:
+        config: a resolved :class:`~lesr_torchrl.train_config.TrainConfig`.
+        obs_dim: the network input size.
+        action_spec: the env's action spec (on the CPU).
+        obs_key: the key the networks read.
+        acting_copy: act with a CPU copy refreshed once per batch (``None``: when the
+            learner is on another device than the CPU; ``True`` on the CPU too, where
+            it acts as the learner itself would: the tests' check of the refresh).
+
+    Raises:
+        ValueError: the device is absent, or lacks bfloat16 for ``bf16-mixed``.
+        TypeError: the builder returned something else than a :class:`Learner`, or
+            left a tensor off the device.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -159,6 +206,38 @@ def make_learner(config, obs_dim: int, action_spec, *, obs_key: str) -> Learner:
         >>> learner.on_policy, learner.collect_policy is learner.actor
         (False, True)
     """
+    from lesr_torchrl.devices import check_hardware
+    from lesr_torchrl.objectives.placement import misplaced
+
+    device = check_hardware(getattr(config, "device", "cpu"), getattr(config, "precision", "fp32"))
+    if device.type == "cpu":
+        learner = _build(config, obs_dim, action_spec, obs_key)
+    else:
+        if device.type == "cuda" and device.index is None:
+            device = torch.device("cuda", torch.cuda.current_device())
+        with torch.device(device):
+            learner = _build(config, obs_dim, action_spec.to(device), obs_key)
+    if acting_copy or (acting_copy is None and device.type != "cpu"):
+
+        def make_copy() -> Learner:
+            with torch.random.fork_rng(devices=[]):
+                return _build(config, obs_dim, action_spec, obs_key)
+
+        learner._make_copy = make_copy
+    learner.device = device
+    learner.precision = getattr(config, "precision", "fp32")
+    learner.configure_precision()
+    off = misplaced(learner, device)
+    if off:
+        raise TypeError(
+            f"the builder of algo {config.algo!r} left {len(off)} tensor(s) off {device}: "
+            f"{', '.join(off[:3])}; create them on the default device (the builder runs "
+            "under torch.device(device)) or from the action spec it is given"
+        )
+    return learner
+
+
+def _build(config, obs_dim: int, action_spec, obs_key: str) -> Learner:
     from lesr_torchrl.algorithms import get_algorithm
 
     alg = get_algorithm(config.algo)
@@ -246,5 +325,5 @@ class DirectSampler:
             k = self.key
             keys = [k, "action", ("next", "reward"), ("next", k), ("next", "terminated")]
             self._tensors = [data.get(key) for key in keys]
-        idx = torch.randint(0, len(self.rb), (self.batch_size,))
+        idx = torch.randint(0, len(self.rb), (self.batch_size,), device=self._tensors[0].device)
         return tuple(t[idx] for t in self._tensors)

@@ -14,6 +14,7 @@ checks that values and gradients equal the stock module's on the same batch.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -120,6 +121,16 @@ class FastTD3Loss(TD3Loss):
         self._actor_keys = _linear_keys(actor_network)
         self._q_keys = _linear_keys(qvalue_network)
 
+    # bf16-mixed (TrainConfig.precision): the networks' forward passes under autocast in
+    # this dtype; None: float32 throughout.
+    autocast_dtype: torch.dtype | None = None
+
+    def _amp(self, like: torch.Tensor):
+        """The autocast region of a forward pass (none in float32)."""
+        if self.autocast_dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(like.device.type, dtype=self.autocast_dtype)
+
     # The parameter objects are those the optimizers and SoftUpdate update in place, so
     # the lists of them are built once (about 30 nested-key lookups per update otherwise);
     # moving the module (``_apply``: ``.to()``, ``.double()``...) rebuilds them.
@@ -176,15 +187,16 @@ class FastTD3Loss(TD3Loss):
         Args:
             obs: the policy input of the sampled transitions.
         """
-        actor = self._layers(self.actor_network_params, self._actor_keys)
-        action = self._actor_forward(obs, actor, *self._head(self.actor_network_params))
-        x = torch.cat([obs, action], -1)
-        q = self._layers(self.qvalue_network_params, self._q_keys)
-        for w, b in q[:-1]:
-            x = F.relu(F.linear(x, w[0].detach(), b[0].detach()))
-        w, b = q[-1]
-        q1 = F.linear(x, w[0].detach(), b[0].detach())
-        return -q1.mean()
+        with self._amp(obs):
+            actor = self._layers(self.actor_network_params, self._actor_keys)
+            action = self._actor_forward(obs, actor, *self._head(self.actor_network_params))
+            x = torch.cat([obs, action], -1)
+            q = self._layers(self.qvalue_network_params, self._q_keys)
+            for w, b in q[:-1]:
+                x = F.relu(F.linear(x, w[0].detach(), b[0].detach()))
+            w, b = q[-1]
+            q1 = F.linear(x, w[0].detach(), b[0].detach())
+        return -q1.float().mean()
 
     def value_loss_from(
         self,
@@ -207,19 +219,23 @@ class FastTD3Loss(TD3Loss):
             -self.noise_clip, self.noise_clip
         )
         with torch.no_grad():
-            target_actor = self._layers(self.target_actor_network_params, self._actor_keys)
-            next_action = self._actor_forward(
-                next_obs, target_actor, *self._head(self.target_actor_network_params)
-            )
-            next_action = (next_action + noise).clamp(self.min_action, self.max_action)
-            target_q = self._layers(self.target_qvalue_network_params, self._q_keys)
-            next_value = self._twin_forward(next_obs, next_action, target_q).min(0)[0]
+            with self._amp(obs):
+                target_actor = self._layers(self.target_actor_network_params, self._actor_keys)
+                next_action = self._actor_forward(
+                    next_obs, target_actor, *self._head(self.target_actor_network_params)
+                )
+                next_action = (next_action + noise).clamp(self.min_action, self.max_action)
+                target_q = self._layers(self.target_qvalue_network_params, self._q_keys)
+                next_value = self._twin_forward(next_obs, next_action, target_q).min(0)[0]
+            # the TD target in float32 (a no-op in fp32)
+            next_value = next_value.float()
             not_terminated = (~terminated.reshape(-1)).to(next_value.dtype)
             target = reward.reshape(-1) + self.value_estimator.gamma * not_terminated * next_value
-        current = self._twin_forward(
-            obs, action, self._layers(self.qvalue_network_params, self._q_keys)
-        )
-        return (current - target).pow(2).mean(-1).sum()
+        with self._amp(obs):
+            current = self._twin_forward(
+                obs, action, self._layers(self.qvalue_network_params, self._q_keys)
+            )
+        return (current.float() - target).pow(2).mean(-1).sum()
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         return self.actor_loss_from(tensordict.get(self._obs_key)), {}
@@ -378,18 +394,36 @@ class TD3Parts:
                 terminated: ``[B, 1]`` bool.
             update_actor: update the actor and the targets this time.
         """
+        q_loss, a_loss = self.update_on_device(
+            obs, action, reward, next_obs, terminated, update_actor=update_actor
+        )
+        return q_loss.item(), float("nan") if a_loss is None else a_loss.item()
+
+    def update_on_device(
+        self,
+        obs: torch.Tensor,
+        action: torch.Tensor,
+        reward: torch.Tensor,
+        next_obs: torch.Tensor,
+        terminated: torch.Tensor,
+        *,
+        update_actor: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`update_tensors` with the losses left where they are, as detached
+        0-dim tensors (``None``: the actor was not updated): no host read, so an update
+        on an accelerator does not wait for it."""
         loss = self.loss
         if not isinstance(loss, FastTD3Loss):
             raise TypeError("update_tensors needs the fast loss (make_td3(..., loss='fast'))")
         q_loss = loss.value_loss_from(obs, action, reward, next_obs, terminated)
         self._step(self.critic_optimizer, q_loss)
-        a_value = float("nan")
+        a_loss = None
         if update_actor:
             a_loss = loss.actor_loss_from(obs)
             self._step(self.actor_optimizer, a_loss)
             self.target_updater.step()
-            a_value = a_loss.item()
-        return q_loss.item(), a_value
+            a_loss = a_loss.detach()
+        return q_loss.detach(), a_loss
 
     @staticmethod
     def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
@@ -529,13 +563,20 @@ class TD3Learner(Learner):
             return DirectSampler(rb, batch_size, self.parts.obs_key)
         return rb.sample
 
-    def learn(self, sample: Any, update: int) -> tuple[float, float, bool]:
+    def learn(self, sample: Any, update: int) -> tuple[Any, Any, bool]:
         actor = update % self.parts.policy_delay == 0
-        if isinstance(sample, tuple):
-            q, a = self.parts.update_tensors(*sample, update_actor=actor)
-        else:
-            q, a = self.parts.update(sample, update_actor=actor)
+        if isinstance(sample, tuple):  # the fast path: losses stay on the device
+            q, a = self.parts.update_on_device(*sample, update_actor=actor)
+            return q, float("nan") if a is None else a, actor
+        q, a = self.parts.update(sample, update_actor=actor)
         return q, a, actor
+
+    def configure_precision(self) -> None:
+        if self.precision == "fp32":
+            return
+        if not isinstance(self.parts.loss, FastTD3Loss):
+            raise ValueError(f"precision {self.precision!r} needs loss='fast'")
+        self.parts.loss.autocast_dtype = torch.bfloat16
 
 
 def build(obs_dim: int, action_spec, *, obs_key: str, config, options) -> TD3Learner:

@@ -26,10 +26,12 @@ from lesr_torchrl.choices import (  # declared once, re-exported here
     EXECUTORS,
     FINAL_BUDGETS,
     METHODS,
+    PRECISIONS,
     CandidateMode,
     ExecutorName,
     FinalBudget,
     Method,
+    Precision,
 )
 
 _log = logging.getLogger(__name__)
@@ -139,7 +141,13 @@ class SearchConfig:
         max_workers: concurrent local workers (``None``: the number of cores).
         ray_address: Ray cluster address (``None``: a local Ray instance).
         num_cpus: CPUs per candidate (Ray).
-        num_gpus: GPUs (fraction allowed) per candidate (Ray).
+        num_gpus: GPUs (fraction allowed) per candidate (Ray); ``None``: one per
+            training when ``device`` is a CUDA one, else none.
+        device: where each training's learner trains (``TrainConfig.device``: ``cpu``,
+            ``cuda``, ``cuda:N``, ``mps``, ``auto``); the local workers of a machine share
+            its GPU, each Ray task gets ``num_gpus`` of its own. Checked on this machine
+            before anything is written, unless the trainings run on a Ray cluster.
+        precision: the trainings' ``TrainConfig.precision`` (``fp32``, ``bf16-mixed``).
         max_retries_per_slot: follow-up messages an invalid answer gets before its
             slot is recorded as invalid (so at most ``1 + max_retries_per_slot``
             requests per slot).
@@ -204,7 +212,9 @@ class SearchConfig:
     max_workers: int | None = None
     ray_address: str | None = None
     num_cpus: float = 1.0
-    num_gpus: float = 0.0
+    num_gpus: float | None = None
+    device: str = "cpu"
+    precision: Precision = "fp32"
     max_retries_per_slot: int = 2
     candidate_timeout_s: float | None = None
     heartbeat_timeout_s: float = 300.0
@@ -271,6 +281,37 @@ class SearchConfig:
             check_location(self.checkpoint_dir)
         if self.max_workers is not None and self.max_workers < 1:
             raise ValueError("max_workers (--workers) must be >= 1")
+        from lesr_torchrl.algorithms import get_algorithm
+        from lesr_torchrl.devices import device_problem
+
+        if device_problem(self.device):
+            raise ValueError(f"device (--device) {self.device!r}: {device_problem(self.device)}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"precision (--precision) {self.precision!r}: must be one of "
+                f"{', '.join(PRECISIONS)}"
+            )
+        if self.precision not in get_algorithm(self.algo).precisions:
+            raise ValueError(
+                f"precision (--precision) {self.precision!r}: algo {self.algo!r} trains in "
+                f"{' or '.join(get_algorithm(self.algo).precisions)} only"
+            )
+        if self.num_gpus is not None and not (
+            isinstance(self.num_gpus, int | float) and self.num_gpus >= 0
+        ):
+            raise ValueError(f"num_gpus must be a number >= 0, got {self.num_gpus!r}")
+
+    def gpus_per_training(self) -> float:
+        """GPUs a Ray task of a training reserves (``num_gpus``; ``None``: one for a
+        CUDA ``device``, else none).
+
+        Examples:
+            >>> SearchConfig(task="Hopper-v5", device="cuda").gpus_per_training()
+            1.0
+        """
+        if self.num_gpus is not None:
+            return float(self.num_gpus)
+        return 1.0 if self.device.startswith("cuda") else 0.0
 
     @classmethod
     def from_preset(cls, preset: str, **overrides: Any) -> SearchConfig:

@@ -225,7 +225,7 @@ class _Search:
             memory_mb=config.worker_memory_mb * 1.25,
             ray_address=config.ray_address,
             num_cpus=config.num_cpus,
-            num_gpus=config.num_gpus,
+            num_gpus=config.gpus_per_training(),
         )
         self.weight = self.method.intrinsic_weight(self.task)
         self._train_fields = train_config_fields()
@@ -414,6 +414,8 @@ class _Search:
         self, checked: CheckedCode | None, *, steps: int, seed: int, mode: str
     ) -> TrainJob:
         cfg = dict(self.config.train_overrides)
+        cfg.setdefault("device", self.config.device)
+        cfg.setdefault("precision", self.config.precision)
         cfg.update(
             steps=steps,
             seed=seed,
