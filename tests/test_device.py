@@ -255,15 +255,27 @@ def _inside(mode: _LearnerReads, fn):
     return wrapped
 
 
-@pytest.mark.parametrize(("algo", "fpb"), [("td3", 25), ("td3", 1), ("sac", 25), ("ppo", 50)])
+@pytest.mark.parametrize(
+    ("algo", "fpb", "device"),
+    [
+        ("td3", 25, "cpu"),
+        ("td3", 1, "cpu"),
+        ("sac", 25, "cpu"),
+        ("ppo", 50, "cpu"),
+        pytest.param("td3", 25, "cuda", marks=gpu),
+        pytest.param("ppo", 50, "cuda", marks=gpu),
+    ],
+)
 def test_the_acting_copy_is_refreshed_once_per_batch_and_nothing_is_read_per_step(
-    monkeypatch, algo, fpb
+    monkeypatch, algo, fpb, device
 ):
-    """A CPU learner acting through a copy (what an accelerator's run does): the same
-    run bit for bit as acting with the learner itself; one refresh per batch; no torch
-    call of the collection or the evaluation touches a tensor of the learner."""
+    """A learner acting through a copy (what an accelerator's run does; on the CPU
+    forced): on the CPU the same run bit for bit as acting with the learner itself; one
+    refresh per batch; no torch call of the collection or the evaluation touches a
+    tensor of the learner (on a GPU, each would be a transfer)."""
     cfg = _tiny(algo, frames_per_batch=fpb) if algo != "ppo" else _tiny(algo)
-    plain = train(SWIMMER, PAIR, cfg)
+    cfg = dataclasses.replace(cfg, device=device)
+    plain = train(SWIMMER, PAIR, cfg) if device == "cpu" else None
     capture = _Capture(monkeypatch)
     modes = []
     real_make = make_learner
@@ -296,19 +308,32 @@ def test_the_acting_copy_is_refreshed_once_per_batch_and_nothing_is_read_per_ste
     monkeypatch.setattr(trainer._Run, "finish", stop_counting)
     copied = train(SWIMMER, PAIR, cfg)
     run = capture.run
-    assert copied.status == plain.status == "ok", copied.error
-    assert copied.eval_curve == plain.eval_curve
-    assert copied.lipschitz == plain.lipschitz
-    assert (
-        copied.episode_stats["train_extrinsic_returns"]
-        == (plain.episode_stats["train_extrinsic_returns"])
-    )
+    assert copied.status == "ok", copied.error
+    if plain is not None:
+        assert copied.eval_curve == plain.eval_curve
+        assert copied.lipschitz == plain.lipschitz
+        ours = copied.episode_stats["train_extrinsic_returns"]
+        assert ours == plain.episode_stats["train_extrinsic_returns"]
     (mode,) = modes
     assert mode.reads == [], mode.reads[:5]
     batches = cfg.steps // (fpb if algo != "ppo" else cfg.batch_size)
     assert run.acting.copied
     assert run.acting.syncs == 1 + batches  # at the start, then once per batch
     assert run.acting.transfers == run.acting.syncs * len(run.acting._groups)
+
+
+def test_search_config_checks_the_device_and_reserves_gpus_on_ray():
+    from lesr_torchrl.search import SearchConfig
+
+    assert SearchConfig(task="Hopper-v5").gpus_per_training() == 0.0
+    assert SearchConfig(task="Hopper-v5", device="cuda:1").gpus_per_training() == 1.0
+    assert SearchConfig(task="Hopper-v5", device="cuda", num_gpus=0.5).gpus_per_training() == 0.5
+    with pytest.raises(ValueError, match="must be cpu, cuda, cuda:N, mps or auto"):
+        SearchConfig(task="Hopper-v5", device="gpu")
+    with pytest.raises(ValueError, match="algo 'sac' trains in fp32 only"):
+        SearchConfig(task="Hopper-v5", algo="sac", precision="bf16-mixed")
+    with pytest.raises(ValueError, match="num_gpus must be a number >= 0"):
+        SearchConfig(task="Hopper-v5", num_gpus=-1)
 
 
 def test_acting_policy_sync_copies_every_parameter_and_buffer():
