@@ -524,11 +524,14 @@ def _make_collector(env, policy, frames_per_batch: int, steps: int, random_steps
     """The collector of a run: ``frames_per_batch`` steps per batch, uniform-random actions
     (the action spec's ``rand``) for the first ``random_steps``, then ``policy`` with
     its exploration noise. It resets an env when its episode ends, after writing the
-    true final observation under ``("next", ...)``."""
-    from torchrl.collectors import Collector
+    true final observation under ``("next", ...)``. A :class:`~lesr_torchrl.collect.LeanCollector`:
+    torchrl's ``Collector`` with its rollout's per-step bookkeeping left out, the same
+    batches."""
     from torchrl.envs.utils import ExplorationType
 
-    return Collector(
+    from lesr_torchrl.collect import LeanCollector
+
+    return LeanCollector(
         env,
         policy,
         frames_per_batch=frames_per_batch,

@@ -20,9 +20,10 @@ from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential, skip_existing
 from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
@@ -32,6 +33,7 @@ from lesr_torchrl.objectives._nets import DirectWriteModule, ScaledTanh, action_
 from lesr_torchrl.objectives.parts import DirectSampler, Learner
 
 __all__ = [
+    "FastExplorationPolicy",
     "FastGaussianNoise",
     "FastTD3Loss",
     "ForeachSoftUpdate",
@@ -276,6 +278,65 @@ class FastGaussianNoise(AdditiveGaussianModule):
         noise = torch.randn_like(action).mul_(self.std).add_(self.mean)
         return torch.clamp(action + noise * self.sigma, *bounds)
 
+    def noisy(self, action: torch.Tensor) -> torch.Tensor:
+        """``action`` with the exploration noise added and clamped (what ``forward``
+        writes under the exploration type ``RANDOM``), on a tensor."""
+        return self._add_noise(action)
+
+
+class FastExplorationPolicy(TensorDictSequential):
+    """``TensorDictSequential(actor, noise)`` whose call runs on the tensors.
+
+    The stock sequence, called once per env step by the collector, spends more on
+    tensordict.nn's call handling (the dispatch and skip-existing wrappers of the
+    sequence and of the actor, the key lookups and writes of each module) than on the
+    actor's network. Called on a plain ``TensorDict`` alone, this one reads the actor's
+    input, runs its network, adds :class:`FastGaussianNoise`'s noise when the exploration
+    type is ``RANDOM`` (or unset), and writes the action: the same values, draws and
+    entries. Any other call (keyword inputs, ``tensordict_out``, ``skip_existing``, an
+    untested tensordict) is the stock sequence's. The modules are read on every call, so
+    weights loaded or copied into them are used at the next step.
+
+    Args:
+        actor: a ``TensorDictModule`` of one input key writing the action.
+        noise: the :class:`FastGaussianNoise` on that action.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> actor = TensorDictModule(nn.Linear(3, 2), in_keys=["obs"], out_keys=["action"])
+        >>> noise = FastGaussianNoise(spec=Bounded(-1.0, 1.0, shape=(2,)), std=0.1)
+        >>> policy = FastExplorationPolicy(actor, noise)
+        >>> policy(TensorDict(obs=torch.zeros(3)))["action"].shape
+        torch.Size([2])
+    """
+
+    def __init__(self, actor: TensorDictModule, noise: FastGaussianNoise) -> None:
+        if len(actor.in_keys) != 1 or list(actor.out_keys) != [noise.action_key]:
+            raise ValueError(
+                f"FastExplorationPolicy: the actor must read one key and write "
+                f"{noise.action_key!r}, not {actor.in_keys} -> {actor.out_keys}"
+            )
+        super().__init__(actor, noise)
+
+    def forward(self, *args: Any, **kwargs: Any) -> TensorDictBase:
+        if (
+            len(args) != 1
+            or kwargs
+            or type(args[0]) is not TensorDict
+            or skip_existing()
+            or not _versions.internals_tested()
+        ):
+            return super().forward(*args, **kwargs)
+        tensordict = args[0]
+        actor, noise = self.module
+        action = actor.module(tensordict.get(actor.in_keys[0]))
+        mode = exploration_type()
+        if mode is ExplorationType.RANDOM or mode is None:
+            action = noise.noisy(action)
+        tensordict.set(noise.action_key, action)
+        return tensordict
+
 
 class ForeachSoftUpdate(SoftUpdate):
     """torchrl's ``SoftUpdate`` with every target lerped in one ``torch._foreach_lerp_``.
@@ -470,7 +531,8 @@ def make_td3(
         std=expl_noise * max_action,
         action_key="action",
     )
-    exploration_policy = TensorDictSequential(actor, noise)
+    policy_cls = FastExplorationPolicy if loss == "fast" else TensorDictSequential
+    exploration_policy = policy_cls(actor, noise)
     loss_cls = FastTD3Loss if loss == "fast" else TD3Loss
     loss_module = loss_cls(
         actor,

@@ -31,7 +31,7 @@ import logging
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, is_non_tensor, is_tensor_collection
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, GymWrapper, SerialEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
@@ -46,6 +46,11 @@ __all__ = [
     "LeanGymWrapper",
     "LesrEnv",
     "container_of",
+    "collector_buffer",
+    "collector_carrier",
+    "collector_frames",
+    "collector_is_plain",
+    "collector_policy_output_keys",
     "fast_deleter",
     "fast_getter",
     "fast_setter",
@@ -54,6 +59,7 @@ __all__ = [
     "internals_tested",
     "rebuild_parent",
     "resolve_fused",
+    "set_collector_carrier",
     "step_base",
     "step_chain",
     "sub_envs",
@@ -176,6 +182,65 @@ def step_chain(
     for t in compose._modules["transforms"]:
         next_tensordict = t._step(tensordict, next_tensordict)
     return next_tensordict
+
+
+def collector_is_plain(collector: Any) -> bool:
+    """Whether a torchrl ``Collector``'s rollout is only its loop: one device for the
+    env, the policy and the stored data (no cast, no device cleared), the policy it
+    calls the one it was given (``Collector._wrapped_policy``), not compiled, no replay
+    buffer, trajectory ids, interruptor, reset at each batch, ``compact_obs``
+    (``Collector._compact_next_keys``) or ``set_truncated``; false on an untested
+    version (the stock rollout then runs)."""
+    if not _versions.internals_tested():
+        return False
+    env = collector.env
+    devices = {collector.storing_device, collector.policy_device, collector.env_device}
+    return (
+        len(devices) == 1
+        and env.device in devices
+        and not collector._cast_to_policy_device
+        and not collector._cast_to_env_device
+        and not collector._carrier_has_no_device
+        and collector._wrapped_policy is collector.policy
+        and not (collector.compiled_policy or collector.cudagraphed_policy)
+        and collector.replay_buffer is None
+        and not collector.track_traj_ids
+        and collector.interruptor is None
+        and not collector.reset_at_each_iter
+        and not collector._compact_next_keys
+        and not collector.set_truncated
+        and not collector.split_trajs
+    )
+
+
+def collector_carrier(collector: Any) -> TensorDictBase:
+    """The tensordict a ``Collector`` carries from one step to the next, the next
+    policy input (``Collector._carrier``)."""
+    return collector._carrier
+
+
+def set_collector_carrier(collector: Any, carrier: TensorDictBase) -> None:
+    """Sets what :func:`collector_carrier` reads."""
+    collector._carrier = carrier
+
+
+def collector_buffer(collector: Any) -> TensorDictBase | None:
+    """The preallocated batch a ``Collector`` stacks each rollout into
+    (``Collector._final_rollout``), or ``None`` when it stacks into a new tensordict
+    (``Collector._use_buffers`` false: an env of dynamic specs)."""
+    return collector._final_rollout if collector._use_buffers else None
+
+
+def collector_frames(collector: Any) -> int:
+    """The frames a ``Collector`` has yielded so far (``Collector._frames``), which
+    its random phase (``init_random_frames``) is measured against."""
+    return collector._frames
+
+
+def collector_policy_output_keys(collector: Any) -> Any:
+    """The keys a ``Collector`` copies from a policy's output into its carrier when the
+    policy returns another tensordict (``Collector._policy_output_keys``)."""
+    return collector._policy_output_keys
 
 
 class LeanGymWrapper(GymWrapper):
@@ -324,6 +389,60 @@ class LesrEnv(TransformedEnv):
         next_tensordict = base._step(self._base_input(base, tensordict_in))
         self._complete_base_done(base, next_tensordict)
         return transform._step(tensordict_in, next_tensordict)
+
+    def step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        """``EnvBase.step_and_maybe_reset``: the step, ``step_mdp``'s next input, a reset
+        where the episode ended. ``step_mdp`` is the env's own (its key trees), run as a
+        flat copy of entries when every key it names is a string; a step whose input is
+        not a plain ``TensorDict`` on the env's device, or an env whose trees nest,
+        takes the stock path."""
+        plan = self._mdp_plan()
+        if (
+            plan is None
+            or type(tensordict) is not TensorDict
+            or tensordict.device != self.device
+            or tensordict._td_dim_names is not None
+            or self.__dict__.get("_compiled_step_and_maybe_reset") is not None
+            or self.__dict__.get("_torchrl_native_autoreset", False)
+        ):
+            return super().step_and_maybe_reset(tensordict)
+        root = tensordict._tensordict
+        if "_step" in root or "next" in root:  # a partial step or a preset "next"
+            tensordict = self.step(tensordict)
+        else:  # EnvBase.step without those two cases
+            self._assert_tensordict_shape(tensordict)
+            tensordict.set("next", self._step_proc_data(self._step(tensordict)))
+        excluded, from_root, from_next = plan
+        # _StepMDP with keep_other: the root's entries but the excluded ones, then the
+        # carried ones from the root and from "next" (non-tensors cloned, nested copied)
+        next_td = root.get("next")
+        if type(next_td) is not TensorDict:
+            tensordict_ = self._step_mdp(tensordict)
+        else:
+            entries = {k: _mdp_value(v) for k, v in root.items() if k not in excluded}
+            for keys, source in ((from_root, root), (from_next, next_td._tensordict)):
+                for key in keys:
+                    value = source.get(key)
+                    if value is not None:
+                        entries[key] = _mdp_value(value, clone_non_tensor=True)
+            tensordict_ = TensorDict._new_unsafe(
+                entries, batch_size=tensordict.batch_size, device=tensordict.device
+            )
+        tensordict, tensordict_ = self._post_step_mdp_hooks(tensordict, tensordict_)
+        return tensordict, self.maybe_reset(tensordict_)
+
+    def _mdp_plan(self) -> tuple[frozenset, tuple, tuple] | None:
+        """``(keys left out of the root, keys taken from the root, keys taken from
+        "next")`` of the env's ``step_mdp``, read once per output spec; ``None`` where
+        the flat copy does not apply."""
+        output_spec = self.output_spec
+        plan = self.__dict__.get("_lesr_mdp_plan")
+        if plan is None or plan[0] is not output_spec:
+            plan = (output_spec, _flat_mdp_plan(self))
+            self.__dict__["_lesr_mdp_plan"] = plan
+        return plan[1]
 
     def _base_input(self, base: EnvBase, tensordict: TensorDictBase) -> TensorDictBase:
         """The step input the base env reads: for a batched env, only its input keys.
@@ -474,6 +593,32 @@ def _default_post_step_hooks(transform: Transform) -> bool:
             for t in transform._modules["transforms"]
         )
     return type(transform)._post_step_mdp_hooks is _DEFAULT_POST_STEP_HOOKS
+
+
+def _mdp_value(value: Any, clone_non_tensor: bool = False) -> Any:
+    """An entry as ``_StepMDP`` puts it in the next input: a tensor as is, a nested
+    tensordict as a shallow copy, a non-tensor cloned when taken by key."""
+    if isinstance(value, torch.Tensor):
+        return value
+    if clone_non_tensor and is_non_tensor(value):
+        return value.clone()
+    return value.copy() if is_tensor_collection(value) else value
+
+
+def _flat_mdp_plan(env: EnvBase) -> tuple[frozenset, tuple, tuple] | None:
+    """The key sets of ``env``'s own ``_StepMDP`` (keep_other, rewards left out, done
+    and action kept: ``step_and_maybe_reset``'s) when every key is a string at the top
+    level; ``None`` on an untested version or for nested keys."""
+    if not _versions.internals_tested():
+        return None
+    mdp = env._step_mdp
+    if not (mdp.keep_other and mdp._allow_absent_keys):
+        return None
+    trees = (mdp.exclude_from_root, mdp.keys_from_root, mdp.keys_from_next)
+    if any(value is not None for tree in trees for value in tree.values()):
+        return None
+    excluded, from_root, from_next = (tuple(tree) for tree in trees)
+    return frozenset(excluded), from_root, from_next
 
 
 def _done_plan(base: EnvBase, done_spec: Composite) -> list[tuple[str, tuple[int, ...]]] | None:
