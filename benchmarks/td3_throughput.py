@@ -323,9 +323,10 @@ def collect_rates(rounds: int = 3, n: int = 2000) -> dict[str, float]:
     """Milliseconds per env step of collection alone (no updates), HalfCheetah-v5.
 
     ``plain``: gymnasium ``step`` + the reference ``select_action`` + Gaussian noise
-    (numpy), as in the plain loop; ``ours``: torchrl's ``Collector`` over
-    ``make_env`` (GymWrapper + the LESR chain in baseline mode) with the TD3
-    exploration policy, as ``train()`` builds them (50-step batches). Medians of
+    (numpy), as in the plain loop; ``ours``: the collector ``train()`` builds
+    (``_make_collector``: a ``LeanCollector``, torchrl's ``Collector`` with the lean
+    rollout) over ``make_env`` (the LESR chain in baseline mode) with the TD3
+    exploration policy (``FastExplorationPolicy``), 50-step batches. Medians of
     interleaved rounds.
     """
     import gymnasium as gym
@@ -514,7 +515,8 @@ def main(argv=None) -> int:
         collect = collect_rates(rounds=rounds)
         print(
             "collection only (ms per env step, no updates): "
-            + ", ".join(f"{k} {v:.3f}" for k, v in collect.items()),
+            + ", ".join(f"{k} {v:.3f}" for k, v in collect.items())
+            + f"; collection_ratio (ours / plain) {collect['ours'] / collect['plain']:.2f}",
             flush=True,
         )
     whole = None
@@ -539,6 +541,7 @@ def main(argv=None) -> int:
             "median_steps_per_s": med,
             "update_only_per_s": updates,
             "collect_only_ms_per_step": collect,
+            "collection_ratio": collect["ours"] / collect["plain"] if collect else None,
             "throughput_ratio": ratio,
             "stock_ratio": med.get(names[-1], float("nan")) / plain if len(names) > 2 else None,
             "whole_run_protocol": protocol if whole else None,

@@ -63,6 +63,8 @@ def test_throughput_script_writes_its_figures(tmp_path: Path, capsys):
     assert set(data["update_only_per_s"]) == {"plain", "fast", "stock"}
     assert set(data["collect_only_ms_per_step"]) == {"plain", "ours"}
     assert all(v > 0 for v in data["collect_only_ms_per_step"].values())
+    collect = data["collect_only_ms_per_step"]
+    assert data["collection_ratio"] == pytest.approx(collect["ours"] / collect["plain"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert (
         lines[-2].startswith("throughput_ratio") and f"{data['throughput_ratio']:.3f}" in lines[-2]
