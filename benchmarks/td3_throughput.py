@@ -21,6 +21,17 @@ faster).
 
     python benchmarks/td3_throughput.py --quick --json benchmarks/results/td3_throughput.json
 
+bf16 (``TrainConfig.precision="bf16-mixed"``): where the CPU runs bfloat16 natively
+(AVX512-BF16 or AMX; ``lesr_torchrl.devices.check_hardware``), the update-only rounds
+add TD3's fast update in bf16-mixed (``bf16_update_ratio``: its updates/s over the fp32
+fast update's, in the same rounds) and the whole-run rounds add ours in bf16-mixed
+(``bf16_whole_run_ratio``: the plain fp32 loop's wall time over it). Elsewhere both are
+``null`` with the reason under ``bf16``; ``--bf16 on`` measures the update anyway (bfloat16
+emulated: what bf16-mixed would cost on this CPU, which is why it is refused there).
+
+``collection_ratio``: ours over plain, milliseconds per env step of collection with the
+learning policy (``collect_rates``).
+
 The headline (``whole_run_ratio``, then the learning-phase ratio) is printed last.
 """
 
@@ -284,10 +295,17 @@ def ours_td3(
 
 
 def whole_run_times(
-    rounds: int, *, steps: int, random_steps: int, eval_every: int, eval_episodes: int
+    rounds: int,
+    *,
+    steps: int,
+    random_steps: int,
+    eval_every: int,
+    eval_episodes: int,
+    bf16: bool = False,
 ) -> dict[str, list[float]]:
     """Wall seconds of whole runs (env construction, random phase, learning, every
-    evaluation) of the plain loop and ours on one protocol, rounds interleaved."""
+    evaluation) of the plain loop and ours (and with ``bf16`` ours in bf16-mixed,
+    ``ours_bf16``) on one protocol, rounds interleaved."""
     runs = {
         "plain": lambda s: plain_td3(
             steps=steps,
@@ -305,6 +323,16 @@ def whole_run_times(
             loss="fast",
         ),
     }
+    if bf16:
+        runs["ours_bf16"] = lambda s: ours_td3(
+            steps=steps,
+            random_steps=random_steps,
+            seed=s,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+            loss="fast",
+            precision="bf16-mixed",
+        )
     times: dict[str, list[float]] = {k: [] for k in runs}
     for r in range(rounds):
         for name, fn in runs.items():
@@ -372,12 +400,14 @@ def collect_rates(rounds: int = 3, n: int = 2000) -> dict[str, float]:
     return {k: median(v) for k, v in out.items()}
 
 
-def update_rates(rounds: int = 3, n: int = 200) -> dict[str, float]:
+def update_rates(rounds: int = 3, n: int = 200, *, bf16: bool = False) -> dict[str, float]:
     """Updates/s of one TD3 update alone (HalfCheetah sizes, batch 256, a filled buffer).
 
     ``plain``: the reference-style ``_TD3.train``; ``fast``: ``FastTD3Loss`` through
     ``TD3Parts.update_tensors`` with directly indexed storage; ``stock``: torchrl's
-    ``TD3Loss`` + ``SoftUpdate`` + ``ReplayBuffer.sample``. Medians of interleaved rounds.
+    ``TD3Loss`` + ``SoftUpdate`` + ``ReplayBuffer.sample``; with ``bf16``, ``fast_bf16``:
+    the fast update in bf16-mixed (as ``TrainConfig.precision`` sets it). Medians of
+    interleaved rounds.
     """
     from tensordict import TensorDict
     from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
@@ -426,6 +456,19 @@ def update_rates(rounds: int = 3, n: int = 200) -> dict[str, float]:
         stock.update(rb.sample(), update_actor=count["stock"] % 2 == 0)
 
     fns = {"plain": lambda: plain.train(plain_rb), "fast": fast_step, "stock": stock_step}
+    if bf16:
+        fast_bf16 = make_td3(d, spec, obs_key="obs", loss="fast")
+        fast_bf16.loss.autocast_dtype = torch.bfloat16  # what precision="bf16-mixed" sets
+        count["fast_bf16"] = 0
+
+        def bf16_step():
+            count["fast_bf16"] += 1
+            idx = torch.randint(0, size, (256,))
+            fast_bf16.update_tensors(
+                *(t[idx] for t in tensors), update_actor=count["fast_bf16"] % 2 == 0
+            )
+
+        fns["fast_bf16"] = bf16_step
     rates: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(rounds):
         for k, fn in fns.items():
@@ -459,6 +502,13 @@ def main(argv=None) -> int:
     p.add_argument(
         "--whole-rounds", type=int, default=None, help="whole run: rounds (quick: 2, full: 3)"
     )
+    p.add_argument(
+        "--bf16",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="bf16-mixed contenders: auto (where the CPU has native bfloat16), on (the "
+        "update also where it is emulated), off",
+    )
     args = p.parse_args(argv)
 
     rounds = given(args.rounds, 3 if args.quick else 5)
@@ -478,6 +528,15 @@ def main(argv=None) -> int:
     if protocol["random_steps"] >= protocol["steps"]:
         p.error("--whole-random must be below --whole-steps (the run needs a learning phase)")
     torch.set_num_threads(1)
+    from lesr_torchrl.devices import check_hardware
+
+    try:
+        check_hardware("cpu", "bf16-mixed")
+        bf16_reason = None
+    except ValueError as err:
+        bf16_reason = str(err)
+    bf16_updates = args.bf16 == "on" or (args.bf16 == "auto" and bf16_reason is None)
+    bf16_whole = args.bf16 != "off" and bf16_reason is None
     contenders = {
         "plain PyTorch + gymnasium (reference style)": lambda s: plain_td3(
             steps=args.random_steps + learn, random_steps=args.random_steps, seed=s
@@ -506,7 +565,7 @@ def main(argv=None) -> int:
             print(f"round {r + 1}/{rounds}  {name}: {rates[name][-1]:.1f} steps/s", flush=True)
     updates = collect = None
     if not args.no_updates:
-        updates = update_rates(rounds=rounds)
+        updates = update_rates(rounds=rounds, bf16=bf16_updates)
         print(
             "update only (updates/s): "
             + ", ".join(f"{k} {v:.1f} ({v / updates['plain']:.2f}x)" for k, v in updates.items()),
@@ -521,7 +580,7 @@ def main(argv=None) -> int:
         )
     whole = None
     if not args.no_whole:
-        whole = whole_run_times(whole_rounds, **protocol)
+        whole = whole_run_times(whole_rounds, **protocol, bf16=bf16_whole)
     med = {k: median(v) for k, v in rates.items()}
     names = list(contenders)
     plain = med[names[0]]
@@ -529,6 +588,14 @@ def main(argv=None) -> int:
     print()
     print(markdown_table(["loop", "env steps/s (median)", "vs plain"], rows))
     ratio = med["ours (loss=fast)"] / plain
+    bf16_update_ratio = (
+        updates["fast_bf16"] / updates["fast"] if updates and "fast_bf16" in updates else None
+    )
+    bf16_whole_run_ratio = (
+        median(whole["plain"]) / median(whole["ours_bf16"])
+        if whole and "ours_bf16" in whole
+        else None
+    )
     write_json(
         args.json,
         {
@@ -548,8 +615,29 @@ def main(argv=None) -> int:
             "whole_run_s": whole,
             "whole_run_median_s": {k: median(v) for k, v in whole.items()} if whole else None,
             "whole_run_ratio": median(whole["plain"]) / median(whole["ours"]) if whole else None,
+            "bf16": {
+                "native": bf16_reason is None,
+                "reason": bf16_reason,
+                "update_measured": bool(updates and "fast_bf16" in updates),
+                "whole_run_measured": bool(whole and "ours_bf16" in whole),
+            },
+            "bf16_update_ratio": bf16_update_ratio,
+            "bf16_whole_run_ratio": bf16_whole_run_ratio,
         },
     )
+    if collect:
+        print(
+            f"\ncollection_ratio (ours / plain, ms per env step): {collect['ours'] / collect['plain']:.3f}"
+        )
+    if bf16_update_ratio is not None:
+        emulated = "" if bf16_reason is None else " (bfloat16 emulated on this CPU)"
+        print(f"bf16_update_ratio (bf16-mixed / fp32 updates/s){emulated}: {bf16_update_ratio:.3f}")
+    if bf16_whole_run_ratio is not None:
+        print(
+            f"bf16_whole_run_ratio (plain fp32 / ours bf16-mixed, wall time): {bf16_whole_run_ratio:.3f}"
+        )
+    if bf16_reason is not None:
+        print(f"bf16-mixed not measured as a whole run: {bf16_reason}")
     print(f"\nthroughput_ratio (ours / plain, env steps/s while learning): {ratio:.3f}")
     if whole:
         print(

@@ -170,6 +170,7 @@ def test_the_fast_exploration_policy_equals_the_stock_sequence():
     fast = make_td3(8, env.action_spec, obs_key="joint_state", hidden=(8,))
     policy = fast.exploration_policy
     assert type(policy) is FastExplorationPolicy
+    assert policy._chain is not None  # make_td3's actor: run as a chain of kernels
     stock = TensorDictSequential(*policy.module)
     obs = torch.randn(4, 8)
     for mode in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC, None):
@@ -193,6 +194,23 @@ def test_the_fast_exploration_policy_equals_the_stock_sequence():
     assert type(make_td3(8, env.action_spec, obs_key="x", loss="stock").exploration_policy) is (
         TensorDictSequential
     )
+
+
+def test_an_actor_of_another_architecture_is_called_as_a_module():
+    from tensordict.nn import TensorDictModule
+    from torch import nn
+
+    from lesr_torchrl.objectives import FastGaussianNoise
+
+    spec = make_env("Swimmer-v5", mode="baseline", seed=0).action_spec
+    net = nn.Sequential(nn.Linear(8, 2), nn.Tanh())
+    actor = TensorDictModule(net, in_keys=["obs"], out_keys=["action"])
+    policy = FastExplorationPolicy(actor, FastGaussianNoise(spec=spec, std=0.1))
+    assert policy._chain is None
+    obs = torch.randn(3, 8)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = policy(TensorDict(obs=obs, batch_size=[3]))
+    assert torch.equal(out["action"], net(obs))
 
 
 def test_the_lean_rollout_runs_only_where_it_applies(monkeypatch):

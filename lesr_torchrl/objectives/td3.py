@@ -310,8 +310,12 @@ class FastExplorationPolicy(TensorDictSequential):
     input, runs its network, adds :class:`FastGaussianNoise`'s noise when the exploration
     type is ``RANDOM`` (or unset), and writes the action: the same values, draws and
     entries. Any other call (keyword inputs, ``tensordict_out``, ``skip_existing``, an
-    untested tensordict) is the stock sequence's. The modules are read on every call, so
-    weights loaded or copied into them are used at the next step.
+    untested tensordict) is the stock sequence's. An actor of :func:`make_td3`'s
+    architecture (``Linear``/``ReLU`` layers and a :class:`ScaledTanh` head) runs as the
+    functional chain its modules compute (``F.linear``, ``torch.relu``, ``addcmul``: the
+    same kernels without a module call per layer); any other actor is called. The
+    parameters are read from the modules on every call, so weights loaded or copied into
+    them are used at the next step.
 
     Args:
         actor: a ``TensorDictModule`` of one input key writing the action.
@@ -334,6 +338,24 @@ class FastExplorationPolicy(TensorDictSequential):
                 f"{noise.action_key!r}, not {actor.in_keys} -> {actor.out_keys}"
             )
         super().__init__(actor, noise)
+        try:  # the architecture make_td3 builds: computed as a chain of kernels
+            _check_plain_mlp(actor.module, tanh_head=True)
+            self._chain = (
+                [m for m in actor.module.modules() if isinstance(m, nn.Linear)],
+                next(m for m in actor.module.modules() if isinstance(m, ScaledTanh)),
+            )
+        except TypeError:
+            self._chain = None
+
+    def _act(self, actor: TensorDictModule, obs: torch.Tensor) -> torch.Tensor:
+        if self._chain is None:
+            return actor.module(obs)
+        linears, head = self._chain
+        x = obs
+        for layer in linears[:-1]:
+            x = torch.relu(F.linear(x, layer.weight, layer.bias))
+        last = linears[-1]
+        return torch.addcmul(head.loc, head.scale, torch.tanh(F.linear(x, last.weight, last.bias)))
 
     def forward(self, *args: Any, **kwargs: Any) -> TensorDictBase:
         if (
@@ -346,7 +368,7 @@ class FastExplorationPolicy(TensorDictSequential):
             return super().forward(*args, **kwargs)
         tensordict = args[0]
         actor, noise = self.module
-        action = actor.module(tensordict.get(actor.in_keys[0]))
+        action = self._act(actor, tensordict.get(actor.in_keys[0]))
         mode = exploration_type()
         if mode is ExplorationType.RANDOM or mode is None:
             action = noise.noisy(action)
