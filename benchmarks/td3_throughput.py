@@ -400,13 +400,16 @@ def collect_rates(rounds: int = 3, n: int = 2000) -> dict[str, float]:
     return {k: median(v) for k, v in out.items()}
 
 
-def update_rates(rounds: int = 3, n: int = 200, *, bf16: bool = False) -> dict[str, float]:
+def update_rates(
+    rounds: int = 3, n: int = 200, *, bf16: bool = False, bf16_n: int | None = None
+) -> dict[str, float]:
     """Updates/s of one TD3 update alone (HalfCheetah sizes, batch 256, a filled buffer).
 
     ``plain``: the reference-style ``_TD3.train``; ``fast``: ``FastTD3Loss`` through
     ``TD3Parts.update_tensors`` with directly indexed storage; ``stock``: torchrl's
     ``TD3Loss`` + ``SoftUpdate`` + ``ReplayBuffer.sample``; with ``bf16``, ``fast_bf16``:
-    the fast update in bf16-mixed (as ``TrainConfig.precision`` sets it). Medians of
+    the fast update in bf16-mixed (as ``TrainConfig.precision`` sets it), timed over
+    ``bf16_n`` updates (default ``n``; fewer where bfloat16 is emulated). Medians of
     interleaved rounds.
     """
     from tensordict import TensorDict
@@ -472,12 +475,13 @@ def update_rates(rounds: int = 3, n: int = 200, *, bf16: bool = False) -> dict[s
     rates: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(rounds):
         for k, fn in fns.items():
-            for _ in range(10):
+            m = bf16_n if k == "fast_bf16" and bf16_n else n
+            for _ in range(min(10, m)):
                 fn()
             t0 = time.perf_counter()
-            for _ in range(n):
+            for _ in range(m):
                 fn()
-            rates[k].append(n / (time.perf_counter() - t0))
+            rates[k].append(m / (time.perf_counter() - t0))
     return {k: median(v) for k, v in rates.items()}
 
 
@@ -565,7 +569,9 @@ def main(argv=None) -> int:
             print(f"round {r + 1}/{rounds}  {name}: {rates[name][-1]:.1f} steps/s", flush=True)
     updates = collect = None
     if not args.no_updates:
-        updates = update_rates(rounds=rounds, bf16=bf16_updates)
+        updates = update_rates(
+            rounds=rounds, bf16=bf16_updates, bf16_n=None if bf16_reason is None else 20
+        )
         print(
             "update only (updates/s): "
             + ", ".join(f"{k} {v:.1f} ({v / updates['plain']:.2f}x)" for k, v in updates.items()),

@@ -125,8 +125,11 @@ def bf16_supported(device: Any) -> bool:
     (AVX512-BF16 or AMX)."""
     import torch
 
-    if device.type == "cuda":
-        return bool(torch.cuda.is_bf16_supported())
+    if device.type == "cuda":  # native only: torch also counts emulated bfloat16
+        try:
+            return bool(torch.cuda.is_bf16_supported(including_emulation=False))
+        except TypeError:  # a torch before the keyword
+            return bool(torch.cuda.is_bf16_supported())
     if device.type == "mps":
         return True
     if device.type == "cpu":

@@ -490,6 +490,9 @@ class _Run:
                 "bad_fraction": {c.name: c.bad_fraction() for c in self.callers},
                 "states": {c.name: c.states for c in self.callers},
             }
+        if self.parts is not None:  # where it trained ("auto" resolved) and in what
+            stats["device"] = str(self.parts.device)
+            stats["precision"] = self.parts.precision
         counts["loss"] = self.nonfinite_losses
         r.nonfinite_counts = counts
         if self.monitor is not None:

@@ -487,3 +487,20 @@ def test_direct_sampler_draws_on_the_storage_device():
     obs = DirectSampler(rb, 4, "obs")()[0]
     torch.manual_seed(0)
     assert torch.equal(obs.squeeze(-1), torch.randint(0, 10, (4,)).float())
+
+
+def test_lesr_train_resume_may_change_the_device_alone(tmp_path):
+    out = tmp_path / "run"
+    flags = ["--steps", "200", "--random-steps", "100", "--eval-every", "100"]
+    flags += ["--eval-episodes", "1", "--hidden", "8", "8", "--no-progress"]
+    done = _lesr("train", "--task", "Swimmer-v5", "--out", str(out), *flags, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    again = _lesr("train", "--resume", str(out), "--device", "auto", "--no-progress", cwd=tmp_path)
+    assert again.returncode == 0 and "seeds (none) to train" in again.stderr, again.stderr
+    for extra, message in [
+        (["--device", "gpu"], "--device 'gpu': must be cpu, cuda, cuda:N, mps or auto"),
+        (["--precision", "fp32"], "drop --precision"),
+    ]:
+        bad = _lesr("train", "--resume", str(out), *extra, cwd=tmp_path)
+        lines = [line for line in bad.stderr.splitlines() if line.strip()]
+        assert bad.returncode == 2 and len(lines) == 1 and message in lines[0], bad.stderr
