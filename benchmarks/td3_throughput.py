@@ -306,32 +306,16 @@ def whole_run_times(
     """Wall seconds of whole runs (env construction, random phase, learning, every
     evaluation) of the plain loop and ours (and with ``bf16`` ours in bf16-mixed,
     ``ours_bf16``) on one protocol, rounds interleaved."""
+    protocol = dict(
+        steps=steps, random_steps=random_steps, eval_every=eval_every, eval_episodes=eval_episodes
+    )
     runs = {
-        "plain": lambda s: plain_td3(
-            steps=steps,
-            random_steps=random_steps,
-            seed=s,
-            eval_every=eval_every,
-            eval_episodes=eval_episodes,
-        ),
-        "ours": lambda s: ours_td3(
-            steps=steps,
-            random_steps=random_steps,
-            seed=s,
-            eval_every=eval_every,
-            eval_episodes=eval_episodes,
-            loss="fast",
-        ),
+        "plain": lambda s: plain_td3(seed=s, **protocol),
+        "ours": lambda s: ours_td3(seed=s, loss="fast", **protocol),
     }
     if bf16:
         runs["ours_bf16"] = lambda s: ours_td3(
-            steps=steps,
-            random_steps=random_steps,
-            seed=s,
-            eval_every=eval_every,
-            eval_episodes=eval_episodes,
-            loss="fast",
-            precision="bf16-mixed",
+            seed=s, loss="fast", precision="bf16-mixed", **protocol
         )
     times: dict[str, list[float]] = {k: [] for k in runs}
     for r in range(rounds):

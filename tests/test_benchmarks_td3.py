@@ -65,6 +65,14 @@ def test_throughput_script_writes_its_figures(tmp_path: Path, capsys):
     assert all(v > 0 for v in data["collect_only_ms_per_step"].values())
     collect = data["collect_only_ms_per_step"]
     assert data["collection_ratio"] == pytest.approx(collect["ours"] / collect["plain"])
+    from lesr_torchrl.devices import cpu_has_bf16
+
+    native = cpu_has_bf16()
+    assert data["bf16"]["native"] is native and (data["bf16"]["reason"] is None) is native
+    if not native:  # --bf16 auto: nothing measured where bfloat16 is emulated
+        assert data["bf16_update_ratio"] is None and data["bf16_whole_run_ratio"] is None
+    else:
+        assert data["bf16_update_ratio"] > 0 and data["bf16_whole_run_ratio"] > 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert (
         lines[-2].startswith("throughput_ratio") and f"{data['throughput_ratio']:.3f}" in lines[-2]
@@ -74,6 +82,23 @@ def test_throughput_script_writes_its_figures(tmp_path: Path, capsys):
 
 def _curve(values):
     return {"eval_curve": [(5000 * (i + 1), v) for i, v in enumerate(values)]}
+
+
+def test_parity_summary_compares_each_of_our_loops_with_plain():
+    runs = {
+        "plain": {0: _curve([10]), 1: _curve([20])},
+        "ours": {0: _curve([12]), 1: _curve([18])},
+        "ours_bf16": {0: _curve([30]), 1: _curve([40])},
+    }
+    meta = {"env": "Hopper-v5", "steps": 5000, "random_steps": 0, "eval_every": 5000,
+            "eval_episodes": 1}  # fmt: skip
+    out = td3_parity._summary(runs, meta)
+    assert out["final"]["ours_bf16"] == [30, 40]
+    assert out["checks"]["final_eval"]["ours_mean_within_plain_range"] is True
+    assert out["checks_ours_bf16"]["final_eval"]["ours_mean_within_plain_range"] is False
+    del runs["ours"]  # a bf16-only file merged with the plain loop's
+    alone = td3_parity._summary(runs, meta)
+    assert alone["checks"]["final_eval"]["ours_mean"] == 35
 
 
 def test_parity_summary_checks_both_measures(tmp_path: Path):
