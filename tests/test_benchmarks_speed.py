@@ -31,6 +31,7 @@ def test_transform_overhead_serial_env_of_two():
     assert all(v > 0 for v in cpu.values())
 
 
+@pytest.mark.slow  # 36 s here; bash scripts/test.sh --slow
 def test_search_scaling_writes_its_figures(tmp_path: Path, capsys):
     pytest.importorskip("ray")
     path = tmp_path / "s.json"
@@ -50,6 +51,7 @@ def test_search_scaling_writes_its_figures(tmp_path: Path, capsys):
     assert last.startswith("speedup_per_core") and f"{data['speedup_per_core']:.3f}" in last
 
 
+@pytest.mark.slow  # 54 s here
 def test_racing_counts_both_schedules(tmp_path: Path, capsys):
     path = tmp_path / "r.json"
     args = ["--tasks", "Hopper-v5", "--search-seeds", "0", "1", "--samples", "2",

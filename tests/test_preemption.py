@@ -495,6 +495,7 @@ def test_a_hung_ray_task_is_stopped_by_the_heartbeat_not_the_wall_clock():
 
 
 @pytest.mark.ray
+@pytest.mark.slow  # 45 s here: a two-node cluster
 def test_a_ray_node_lost_mid_search_loses_no_candidate(tmp_path):
     """Two nodes on this machine (each candidate needs one CPU, each node has one);
     checkpoints under --checkpoint-dir (the stand-in for remote storage). The worker

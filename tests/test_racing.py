@@ -385,6 +385,7 @@ def _check_resumed(run_dir: Path, reference: Path) -> None:
     assert final["search_steps"] == ref["search_steps"] == 800
 
 
+@pytest.mark.slow  # 38 s here; a search resumed: tests/test_search.py
 def test_driver_killed_mid_rung_then_resumed(tmp_path: Path, race_run: Path):
     run_dir = tmp_path / "run"
     proc = subprocess.Popen(
