@@ -426,6 +426,7 @@ def test_resume_refuses_a_directory_that_is_not_a_run(tmp_path, capsys):
     assert sorted(os.listdir(tmp_path)) == ["config.json"]
 
 
+@pytest.mark.slow  # 31 s here
 def test_resume_may_change_the_backend_and_replays_what_was_answered(tmp_path, monkeypatch):
     """A run answered by a (fake) Anthropic API, its second iteration lost, resumed with
     --llm offline: the recorded answers are replayed (matched on their prompts), the

@@ -303,6 +303,7 @@ def _frames(path: Path) -> int:
         return 0
 
 
+@pytest.mark.slow  # 41 s here; a SIGKILLed worker retried: kept in the default run
 def test_lesr_train_killed_after_its_second_checkpoint_resumes_from_it(tmp_path):
     out = tmp_path / "run"
     flags = ["--steps", "2000", "--random-steps", "100", "--eval-every", "400"]
@@ -406,6 +407,7 @@ run_search(SearchConfig.from_dict({config!r}))
 """
 
 
+@pytest.mark.slow  # 33 s here; a search resumed: tests/test_search.py
 def test_a_search_killed_mid_candidate_resumes_each_from_its_checkpoint(tmp_path):
     from lesr_torchrl.search import resume
 
